@@ -1,4 +1,4 @@
-"""Keypoint backends (SIFT, ORB + TEBLID, SuperPoint) and the per-video extraction cache."""
+"""Keypoint backends (SIFT, ORB + TEBLID, SuperPoint, XFeat) and the per-video extraction cache."""
 
 from airobject_pyg.features.base import KeypointBackend, check_image, keep_strongest
 from airobject_pyg.features.cache import (
@@ -8,12 +8,14 @@ from airobject_pyg.features.cache import (
     ObjectPoints,
     VideoFeatures,
     extract_frame,
+    extract_frames,
     extract_splits,
     object_points,
     settings_key,
 )
 from airobject_pyg.features.opencv import SIFT, ORBTeblid
 from airobject_pyg.features.superpoint import SuperPoint, SuperPointNet
+from airobject_pyg.features.xfeat import XFeat
 
 __all__ = [
     "CacheError",
@@ -26,8 +28,10 @@ __all__ = [
     "SuperPoint",
     "SuperPointNet",
     "VideoFeatures",
+    "XFeat",
     "check_image",
     "extract_frame",
+    "extract_frames",
     "extract_splits",
     "keep_strongest",
     "object_points",

@@ -81,16 +81,19 @@ class KeypointBackend(ABC):
     """A keypoint detector + descriptor: ``backend(image) -> (keypoints [N, 2], descriptors [N, D])``.
 
     Subclasses set `name` and `dim`, implement `settings` and `_detect`; `__call__` checks the input image and the
-    outputs, so every backend gives the same types and shapes.
+    outputs, so every backend gives the same types and shapes. A backend that runs faster on several frames at once
+    (a network) also overrides `_detect_batch` and sets `batch_size`; `detect_batch` is what the feature cache calls.
 
     Attributes:
         name: Short name, the first part of the cache directory.
         dim: Descriptor dimension D (the model's D_p), known before any image is seen.
+        batch_size: Frames the feature cache hands to `detect_batch` at once (1: frame by frame).
         max_keypoints: At most this many keypoints per image (the strongest by response), or None.
     """
 
     name: str
     dim: int
+    batch_size: int = 1
 
     def __init__(self, max_keypoints: int | None = None) -> None:
         self.max_keypoints = check_max_keypoints(max_keypoints)
@@ -102,6 +105,30 @@ class KeypointBackend(ABC):
     @abstractmethod
     def _detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Keypoints float32 ``[N, 2]`` and descriptors float32 ``[N, dim]`` of a grey uint8 image ``[H, W]``."""
+
+    def _detect_batch(self, greys: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """`_detect` of each grey image; backends that batch override it (the images may differ in size)."""
+        return [self._detect(grey) for grey in greys]
+
+    def _checked(self, keypoints: np.ndarray, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if keypoints.shape != (len(keypoints), 2) or descriptors.shape != (len(keypoints), self.dim):
+            raise RuntimeError(
+                f"{type(self).__name__} produced keypoints {list(keypoints.shape)} and descriptors "
+                f"{list(descriptors.shape)}, expected [N, 2] and [N, {self.dim}]"
+            )
+        return keypoints.astype(np.float32, copy=False), descriptors.astype(np.float32, copy=False)
+
+    def detect_batch(self, images: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """`__call__` over several images at once (one forward pass for the backends that batch).
+
+        Args:
+            images: BGR uint8 ``[H, W, 3]`` or grey uint8 ``[H, W]`` each.
+
+        Returns:
+            One ``(keypoints, descriptors)`` pair per image, as `__call__` gives.
+        """
+        greys = [check_image(image, f"images[{i}]") for i, image in enumerate(images)]
+        return [self._checked(*out) for out in self._detect_batch(greys)] if greys else []
 
     def __call__(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Detect and describe the keypoints of an image.
@@ -116,13 +143,7 @@ class KeypointBackend(ABC):
         Shapes:
             -> keypoints ``[N, 2]``, descriptors ``[N, dim]``; N may be 0.
         """
-        keypoints, descriptors = self._detect(check_image(image))
-        if keypoints.shape != (len(keypoints), 2) or descriptors.shape != (len(keypoints), self.dim):
-            raise RuntimeError(
-                f"{type(self).__name__} produced keypoints {list(keypoints.shape)} and descriptors "
-                f"{list(descriptors.shape)}, expected [N, 2] and [N, {self.dim}]"
-            )
-        return keypoints.astype(np.float32, copy=False), descriptors.astype(np.float32, copy=False)
+        return self._checked(*self._detect(check_image(image)))
 
     def __repr__(self) -> str:
         options = ", ".join(f"{k}={v!r}" for k, v in self.settings().items())

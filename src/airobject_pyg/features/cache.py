@@ -156,20 +156,8 @@ def object_points(
     return result
 
 
-def extract_frame(backend: KeypointBackend, frame: Frame, image_size: tuple[int, int]) -> dict[int, ObjectPoints]:
-    """Read a frame's image, run the backend once on the whole image and group the keypoints by object mask.
-
-    Args:
-        backend: The keypoint backend.
-        frame: The frame (image path and masks).
-        image_size: The video's ``(H, W)``; the image and every mask must have it.
-
-    Returns:
-        Object id -> points, as `object_points` gives.
-
-    Raises:
-        DatasetError: The image cannot be read, or it or a mask has another size (the message names the file).
-    """
+def _read_frame(frame: Frame, image_size: tuple[int, int]) -> np.ndarray:
+    """A frame's grey image, checked against the video's size and the sizes of its masks."""
     image = read_image(frame.image_path)
     if image.shape != tuple(image_size):
         raise DatasetError(
@@ -182,8 +170,34 @@ def extract_frame(backend: KeypointBackend, frame: Frame, image_size: tuple[int,
                 f"mask of object {obj} for frame {frame.image_path} has shape {list(mask.shape)}, "
                 f"but the image is {list(image.shape)}"
             )
-    keypoints, descriptors = backend(image)
-    return object_points(keypoints, descriptors, frame.masks)
+    return image
+
+
+def extract_frames(
+    backend: KeypointBackend, frames: list[Frame], image_size: tuple[int, int]
+) -> list[dict[int, ObjectPoints]]:
+    """Read frames' images, run the backend once on them (`KeypointBackend.detect_batch`: one forward pass for the
+    backends that batch) and group each frame's keypoints by object mask.
+
+    Args:
+        backend: The keypoint backend.
+        frames: The frames (image paths and masks).
+        image_size: The video's ``(H, W)``; every image and mask must have it.
+
+    Returns:
+        Per frame, object id -> points, as `object_points` gives.
+
+    Raises:
+        DatasetError: An image cannot be read, or it or a mask has another size (the message names the file).
+    """
+    images = [_read_frame(frame, image_size) for frame in frames]
+    detections = backend.detect_batch(images)
+    return [object_points(kp, desc, frame.masks) for frame, (kp, desc) in zip(frames, detections)]
+
+
+def extract_frame(backend: KeypointBackend, frame: Frame, image_size: tuple[int, int]) -> dict[int, ObjectPoints]:
+    """`extract_frames` of one frame."""
+    return extract_frames(backend, [frame], image_size)[0]
 
 
 def _check_name(video_name: str) -> str:
@@ -391,11 +405,12 @@ class FeatureCache:
             total=len(video.frames), initial=saved, desc=video.name, unit="frame", leave=False, disable=not progress
         )
         try:
-            for frame in video.frames[saved:]:
-                points = extract_frame(self.backend, frame, (video.height, video.width))
-                frames.append(points)
-                stats.add_frame(points)
-                bar.update()
+            todo, step = video.frames[saved:], max(1, int(self.backend.batch_size))
+            for start in range(0, len(todo), step):
+                for points in extract_frames(self.backend, todo[start : start + step], (video.height, video.width)):
+                    frames.append(points)
+                    stats.add_frame(points)
+                    bar.update()
                 if time.monotonic() - last_save >= self.checkpoint_seconds and len(frames) < len(video.frames):
                     self._write(self._partial_path(video.name), self._pack_video(video, frames))
                     saved, last_save = len(frames), time.monotonic()
