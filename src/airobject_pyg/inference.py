@@ -6,8 +6,10 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 from torch_geometric.data import Batch
+from torch_geometric.utils import scatter
 
 from .eval.protocol import evaluate_descriptors, evaluate_scores
 from .nn.baselines import local_matching_scores
@@ -44,6 +46,20 @@ class Descriptors:
         )
 
 
+FLOOR_NAME = "baseline_mean_descriptor"
+"""Results name of the untrained floor: what any trained method must beat to have learned something."""
+
+
+def mean_descriptor(batch: Batch) -> Tensor:
+    """The untrained floor: the mean of an item's L2-normalised keypoint descriptors (all its frames), L2.
+
+    Shapes:
+        ``batch.x`` ``[N, D_p]`` -> ``[B, D_p]``, one unit row per item.
+    """
+    mean = scatter(F.normalize(batch.x.float(), dim=1), batch.batch, dim=0, dim_size=batch.num_graphs, reduce="mean")
+    return F.normalize(mean, dim=1)
+
+
 def frame_labels(batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
     """Object, video and side of every frame of a batch of evaluation items."""
     seq = frame_to_sequence(batch)
@@ -61,6 +77,8 @@ class Describer:
         mean_name: Results name of the mean of frame descriptors per sequence (``None`` to skip), the
             paper's "3D baseline" when the frame model is AirCode.
         bf16: Run the encoders under bf16 autocast (CPU AMX / GPU).
+        floor_name: Results name of the untrained floor (`mean_descriptor`), reported beside every model so that a
+            reader sees what training adds; ``None`` to skip.
     """
 
     def __init__(
@@ -71,6 +89,7 @@ class Describer:
         temporal_name: str | None = None,
         mean_name: str | None = "3d_baseline",
         bf16: bool = False,
+        floor_name: str | None = FLOOR_NAME,
     ):
         if temporal is not None and not temporal_name:
             raise ValueError("a temporal encoder needs a temporal_name for the results")
@@ -80,12 +99,15 @@ class Describer:
         self.temporal_name = temporal_name
         self.mean_name = mean_name
         self.bf16 = bf16
+        self.floor_name = floor_name
 
     def for_inference(self) -> Describer:
         """The same describer over the frame model's fast inference copy, when it has one (`AirCode`)."""
         fast = getattr(self.frame_model, "for_inference", None)
         frame_model = fast() if fast is not None else self.frame_model
-        return Describer(frame_model, self.frame_name, self.temporal, self.temporal_name, self.mean_name, self.bf16)
+        return Describer(
+            frame_model, self.frame_name, self.temporal, self.temporal_name, self.mean_name, self.bf16, self.floor_name
+        )
 
     @torch.no_grad()
     def __call__(self, batch: Batch) -> dict[str, Descriptors]:
@@ -102,6 +124,8 @@ class Describer:
             fd = out.descriptors.float()
             mean = MeanOfFrames(fd.size(1))(out.nodes, batch, fd)
             result[self.mean_name] = Descriptors(mean, batch.obj, batch.video, batch.side)
+        if self.floor_name:
+            result[self.floor_name] = Descriptors(mean_descriptor(batch), batch.obj, batch.video, batch.side)
         if seq_desc is not None:
             result[self.temporal_name] = Descriptors(seq_desc.float(), batch.obj, batch.video, batch.side)
         return result

@@ -115,6 +115,8 @@ def fit_stage2(
         **resolved(cfg.stage2.module),
     )
     module.load_frame_model(stage1.frame_model.state_dict())
+    if cfg.stage2.get("init_from_frame_head") and module.init_temporal_from_frame_head():
+        log.info("stage 2: the temporal encoder starts from the trained 2D head (a node-weighted 3D baseline)")
     datamodule.sample = "sequences"
     has_val = datamodule.has_split("val")
     if not module.trainable:

@@ -36,17 +36,23 @@ stage1:
     sparse_weight: 0.1
     dense_weight: 0.1
     delta: 0.1
+    # Negatives of the loss: within_video (the paper) or cross_video (every other object of the batch).
+    train_negatives: within_video
 
 # Stage 2: the temporal encoder over the frozen stage-1 model, on sequences of datamodule.seq_len frames.
 stage2:
   resume: null
   max_epochs: 4
+  # Start the TCN from the trained 2D head's map (bias 0): stage 2 then begins at a node-weighted 3D baseline.
+  # false keeps the paper's random initialisation.
+  init_from_frame_head: false
   module:
     lr: 1.0e-4
     margin: 0.2
     # The public code's form: the hardest negative of each row, averaged over pairs.
     hardest_negative: true
     reduction: mean
+    train_negatives: within_video
 
 hydra:
   run:

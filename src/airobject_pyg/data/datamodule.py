@@ -59,7 +59,8 @@ class VideoObjectDataModule(L.LightningDataModule):
         backend: The keypoint backend (`airobject_pyg.features.KeypointBackend`).
         cache_dir: Root of the feature cache.
         builder: The object graph builder (`airobject_pyg.graphs.ObjectGraphBuilder`).
-        batch_size: Samples per training batch, all from one video.
+        batch_size: Samples per training batch.
+        videos_per_batch: Videos a training batch draws from (`VideoBatchSampler`); 1 is the paper's batches.
         seq_len: Frames per training sequence (stage 2).
         dilation: Frames skipped between consecutive frames of a training window.
         stride: Start-to-start distance of training windows (default: windows do not overlap).
@@ -79,6 +80,7 @@ class VideoObjectDataModule(L.LightningDataModule):
         cache_dir: str | Path,
         builder,
         batch_size: int = 16,
+        videos_per_batch: int = 1,
         seq_len: int = 4,
         dilation: int = 0,
         stride: int | None = None,
@@ -96,6 +98,7 @@ class VideoObjectDataModule(L.LightningDataModule):
         self.cache_dir = Path(cache_dir)
         self.builder = builder
         self.batch_size = batch_size
+        self.videos_per_batch = videos_per_batch
         self.seq_len = seq_len
         self.dilation = dilation
         self.stride = stride
@@ -161,7 +164,9 @@ class VideoObjectDataModule(L.LightningDataModule):
     def train_dataloader(self) -> DataLoader:
         ds = self.train_dataset()
         videos = [ds.tracks[s.track].video for s in ds.samples]
-        sampler = VideoBatchSampler(videos, self.batch_size, shuffle=True, seed=self.seed)
+        sampler = VideoBatchSampler(
+            videos, self.batch_size, shuffle=True, seed=self.seed, videos_per_batch=self.videos_per_batch
+        )
         return DataLoader(ds, batch_sampler=sampler, collate_fn=collate, num_workers=self.num_workers)
 
     def eval_dataloader(self, split: str, seq_len: int | None = None) -> DataLoader:

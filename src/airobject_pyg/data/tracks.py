@@ -168,12 +168,23 @@ class SampleDataset:
 
 
 class VideoBatchSampler(Sampler[list[int]]):
-    """Batches whose samples come from one video, so each batch holds negatives (other objects of the video)
-    and positives (other samples of the same object); the order of videos and of samples is shuffled.
+    """Batches of samples drawn from ``videos_per_batch`` videos, so each batch holds positives (other samples of
+    the same object) and negatives (other objects of those videos); videos and samples are shuffled.
 
-    The authors did not shuffle (mostly one video per batch); we shuffle videos and keep a video's objects
-    together. A video's last batch smaller than ``min_batch_size`` is merged into the previous one; a video
-    with fewer samples than that gives no batch.
+    The authors did not shuffle (mostly one video per batch); we shuffle videos and keep a video's samples together
+    in chunks of ``ceil(batch_size / videos_per_batch)``. With one video per batch (the default) a batch is one
+    chunk: the paper's within-video negatives. Several videos per batch give single-object videos (DAVIS-2016)
+    negatives from other scenes, and give BatchNorm batch statistics closer to the running averages that
+    evaluation uses. A video's last chunk smaller than ``min_batch_size`` is merged into its previous one; with one
+    video per batch, a video with fewer samples than that gives no batch.
+
+    Args:
+        video_of_sample: The video label of every sample.
+        batch_size: Samples per batch (at least 2, so that the matching loss has pairs).
+        shuffle: Shuffle samples within videos, and the batches.
+        seed: Seed of the order; epoch ``e`` uses ``seed + e``.
+        min_batch_size: See above.
+        videos_per_batch: Videos whose chunks make one batch.
     """
 
     def __init__(
@@ -183,9 +194,12 @@ class VideoBatchSampler(Sampler[list[int]]):
         shuffle: bool = True,
         seed: int = 0,
         min_batch_size: int = 2,
+        videos_per_batch: int = 1,
     ):
         if batch_size < 2:
             raise ValueError(f"batch_size must be >= 2 for the matching loss to have pairs, got {batch_size}")
+        if not 1 <= videos_per_batch <= batch_size:
+            raise ValueError(f"videos_per_batch must be in [1, batch_size={batch_size}], got {videos_per_batch}")
         self.groups: dict[int, list[int]] = {}
         for i, v in enumerate(video_of_sample):
             self.groups.setdefault(int(v), []).append(i)
@@ -193,19 +207,29 @@ class VideoBatchSampler(Sampler[list[int]]):
         self.shuffle = shuffle
         self.seed = seed
         self.min_batch_size = min_batch_size
+        self.videos_per_batch = videos_per_batch
         self.epoch = 0
 
     def _batches(self) -> list[list[int]]:
         rng = random.Random(self.seed + self.epoch)
-        batches = []
+        per_chunk = -(-self.batch_size // self.videos_per_batch)
+        chunks = []
         for v in sorted(self.groups):
             idx = list(self.groups[v])
             if self.shuffle:
                 rng.shuffle(idx)
-            chunks = [idx[i : i + self.batch_size] for i in range(0, len(idx), self.batch_size)]
-            if len(chunks) > 1 and len(chunks[-1]) < self.min_batch_size:
-                chunks[-2].extend(chunks.pop())
-            batches.extend(c for c in chunks if len(c) >= self.min_batch_size)
+            parts = [idx[i : i + per_chunk] for i in range(0, len(idx), per_chunk)]
+            if len(parts) > 1 and len(parts[-1]) < self.min_batch_size:
+                parts[-2].extend(parts.pop())
+            chunks.extend(parts)
+        if self.videos_per_batch == 1:
+            batches = [c for c in chunks if len(c) >= self.min_batch_size]
+        else:
+            if self.shuffle:
+                rng.shuffle(chunks)
+            k = self.videos_per_batch
+            batches = [sum(chunks[i : i + k], []) for i in range(0, len(chunks), k)]
+            batches = [b for b in batches if len(b) >= self.min_batch_size]
         if self.shuffle:
             rng.shuffle(batches)
         return batches

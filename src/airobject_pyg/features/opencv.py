@@ -37,6 +37,9 @@ class SIFT(KeypointBackend):
         contrast_threshold: Low-contrast filter (``contrastThreshold``).
         edge_threshold: Edge-response filter (``edgeThreshold``).
         sigma: Blur of the first octave (``sigma``).
+        root_sift: RootSIFT (Arandjelovic & Zisserman, CVPR 2012): L1-normalise each descriptor and take the
+            square root, so that dot products of the (now unit) descriptors are the Hellinger kernel of the
+            histograms; no single large gradient bin dominates a comparison.
     """
 
     name = "sift"
@@ -49,8 +52,10 @@ class SIFT(KeypointBackend):
         contrast_threshold: float = 0.04,
         edge_threshold: float = 10.0,
         sigma: float = 1.6,
+        root_sift: bool = False,
     ) -> None:
         super().__init__(max_keypoints)
+        self.root_sift = bool(root_sift)
         self.n_octave_layers = int(n_octave_layers)
         self.contrast_threshold = float(contrast_threshold)
         self.edge_threshold = float(edge_threshold)
@@ -71,12 +76,14 @@ class SIFT(KeypointBackend):
             "edge_threshold": self.edge_threshold,
             "sigma": self.sigma,
             "opencv": cv2.__version__,
-        }
+        } | ({"root_sift": True} if self.root_sift else {})  # plain SIFT keeps the cache key it always had
 
     def _detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         keypoints, descriptors = self._sift.detectAndCompute(grey, None)
         positions, responses = _keypoint_arrays(keypoints)
         descriptors = _descriptor_array(descriptors, len(positions), self.dim, np.float32)
+        if self.root_sift:
+            descriptors = np.sqrt(descriptors / np.maximum(descriptors.sum(axis=1, keepdims=True), 1e-12))
         # OpenCV keeps ties at the cut-off response, so it may return a few more than nfeatures.
         return keep_strongest(positions, descriptors, responses, self.max_keypoints)
 

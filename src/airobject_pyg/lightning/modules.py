@@ -16,6 +16,16 @@ from ..inference import Describer, Descriptors
 from ..nn.losses import dense_feature_loss, matching_loss, sparse_location_loss
 from ..sequence import frame_to_sequence, total_frames
 
+TRAIN_NEGATIVES = ("within_video", "cross_video")
+
+
+def negative_groups(train_negatives: str, video: torch.Tensor) -> torch.Tensor | None:
+    """The matching loss's ``groups``: the video labels (the paper: negatives from the same video) or None (every
+    other object of the batch, whatever its video)."""
+    if train_negatives not in TRAIN_NEGATIVES:
+        raise ValueError(f"train_negatives must be one of {TRAIN_NEGATIVES}, got {train_negatives!r}")
+    return video if train_negatives == "within_video" else None
+
 
 class _EvalMixin:
     """Validation: descriptors of the val items per method, PR-AUC of the protocol at epoch end."""
@@ -57,6 +67,9 @@ class FrameModule(_EvalMixin, L.LightningModule):
         dense_weight: Weight of the dense feature loss.
         delta: The dense feature loss's delta.
         negatives: Evaluation negatives for validation (``"within_video"`` or ``"cross_video"``).
+        train_negatives: Negatives of the training loss: ``"within_video"`` (the paper) or ``"cross_video"`` (every
+            other object of the batch; a memory across videos needs descriptors that tell scenes apart, and
+            single-object videos have no other negatives).
         provenance: How the inputs were made (features and graph configs), kept in the checkpoint so that
             `airobject_pyg.evaluate` rebuilds the same inputs.
     """
@@ -74,9 +87,11 @@ class FrameModule(_EvalMixin, L.LightningModule):
         dense_weight: float = 0.1,
         delta: float = 0.1,
         negatives: str = "within_video",
+        train_negatives: str = "within_video",
         provenance: dict | None = None,
     ):
         super().__init__()
+        negative_groups(train_negatives, torch.zeros(0))
         self.save_hyperparameters()
         self.frame_model = instantiate(frame_model)
         self.negatives = negatives
@@ -99,7 +114,7 @@ class FrameModule(_EvalMixin, L.LightningModule):
             margin=hp.margin,
             reduction=hp.reduction,
             hardest_negative=hp.hardest_negative,
-            groups=batch.video[seq],
+            groups=negative_groups(hp.train_negatives, batch.video[seq]),
         )
         loss = loss_m
         bs = batch.num_graphs
@@ -130,7 +145,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         name: Results name of the sequence method.
         frame_name: Results name of the stage-1 model's single-frame method (reported beside).
         mean_name: Results name of the mean of frame descriptors (the 3D baseline), ``None`` to skip.
-        lr, margin, hardest_negative, reduction, negatives, provenance: As for `FrameModule`.
+        lr, margin, hardest_negative, reduction, negatives, train_negatives, provenance: As for `FrameModule`.
     """
 
     def __init__(
@@ -145,9 +160,11 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         hardest_negative: bool = True,
         reduction: str = "mean",
         negatives: str = "within_video",
+        train_negatives: str = "within_video",
         provenance: dict | None = None,
     ):
         super().__init__()
+        negative_groups(train_negatives, torch.zeros(0))
         self.save_hyperparameters()
         self.frame_model = instantiate(frame_model)
         self.frame_model.requires_grad_(False)
@@ -160,6 +177,17 @@ class SequenceModule(_EvalMixin, L.LightningModule):
     def load_frame_model(self, state_dict: dict[str, torch.Tensor]) -> None:
         """Take the stage-1 weights (strict: a checkpoint of another config fails here, with the keys)."""
         self.frame_model.load_state_dict(state_dict, strict=True)
+
+    def init_temporal_from_frame_head(self) -> bool:
+        """Start the temporal encoder from the trained 2D head, where it has that form (`TemporalEncoder.init_from_head`).
+
+        The pooled TCN is ``normalize(W mean(x_s) + b)`` and the 2D head ``normalize(W' sum_frame(x_s) + b')``: with
+        ``W = W'`` and ``b = 0`` the untrained stage 2 is a node-weighted 3D baseline, so training can only start
+        from there and improve on it. Returns whether the encoder took the head's weights.
+        """
+        head = getattr(self.frame_model, "head", None)
+        init = getattr(self.temporal, "init_from_head", None)
+        return head is not None and init is not None and init(head)
 
     def train(self, mode: bool = True) -> SequenceModule:
         super().train(mode)
@@ -185,7 +213,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
             margin=hp.margin,
             reduction=hp.reduction,
             hardest_negative=hp.hardest_negative,
-            groups=batch.video,
+            groups=negative_groups(hp.train_negatives, batch.video),
         )
         self.log("train/loss", loss, prog_bar=True, batch_size=batch.num_graphs)
         return loss

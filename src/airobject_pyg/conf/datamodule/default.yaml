@@ -4,8 +4,12 @@ name: ${data.name}
 backend: ${features.backend}
 cache_dir: ${paths.cache_dir}
 builder: ${graph}
-# Samples per training batch, all from one video (negatives: the video's other objects).
+# Samples per training batch.
 batch_size: 16
+# Videos a training batch draws from, in equal chunks. 1: the paper's batches (negatives: the video's other
+# objects). More: single-object videos get negatives, and BatchNorm's batch statistics in training come closer to
+# the running averages used at test time (a one-video batch is far from the data's mean).
+videos_per_batch: 1
 # Stage-2 training windows (the authors' sampler): seq_len frames, dilation frames skipped between them,
 # a new window every stride frames (null: windows do not overlap).
 seq_len: 4

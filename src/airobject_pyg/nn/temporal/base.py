@@ -75,6 +75,14 @@ class TemporalEncoder(nn.Module):
         if self.uses_frame_descriptors:
             check_frame_tensor(frame_descriptors, "frame_descriptors", batch, self.d_o, owner)
 
+    def init_from_head(self, head: nn.Module) -> bool:
+        """Start from a trained 2D head where the encoder pools with a TCN (``self.tcn``: the attention TCN, the
+        temporal GAT, unique features); see `TCN.init_from_head`. Returns whether it took the head's weights."""
+        tcn = getattr(self, "tcn", None)
+        if tcn is None:
+            return False
+        return tcn.init_from_head(head)
+
     def reset_parameters(self) -> None:
         """Re-initialise every learnable sub-module (those that define ``reset_parameters``)."""
         for module in self.children():

@@ -44,6 +44,22 @@ class TCN(TemporalEncoder):
         self.conv.reset_parameters()
         nn.init.zeros_(self.conv.bias)
 
+    @torch.no_grad()
+    def init_from_head(self, head: nn.Module) -> bool:
+        """Take the map of a trained `FrameHead` (``head.lin``, ``D_o -> D_o``) with a zero bias.
+
+        The pooled TCN then equals the 2D head applied to the mean of all the sequence's nodes: a node-weighted
+        3D baseline (the head's bias is dropped; it is tiny next to ``W`` applied to a frame's *sum*).
+        """
+        weight = head.lin.weight
+        if weight.shape != self.conv.weight.shape[:2]:
+            raise ValueError(
+                f"init_from_head: the head's map is {list(weight.shape)}, the TCN's {list(self.conv.weight.shape[:2])}"
+            )
+        self.conv.weight.copy_(weight[:, :, None])
+        nn.init.zeros_(self.conv.bias)
+        return True
+
     def pool(self, x: Tensor, index: Tensor, dim_size: int) -> Tensor:
         """Mean of the rows of ``x`` per group of ``index``, the kernel-1 conv, L2: ``[M, D_o] -> [dim_size, D_o]``."""
         mean = scatter(x, index, dim=0, dim_size=dim_size, reduce="mean")
