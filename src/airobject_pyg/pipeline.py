@@ -37,17 +37,22 @@ def provenance(cfg: DictConfig) -> dict:
     return {"features": resolved(cfg.features), "graph": resolved(cfg.graph), "data": cfg.data.name}
 
 
-def make_datamodule(cfg: DictConfig, features: Any = None, graph: Any = None) -> VideoObjectDataModule:
+def make_datamodule(
+    cfg: DictConfig, features: Any = None, graph: Any = None, data: Any = None, overrides: Any = None
+) -> VideoObjectDataModule:
     """The DataModule of ``cfg.data``; each split's reader is built only when it is first used.
 
-    ``features`` / ``graph`` (configs) replace the ones the datamodule config names (evaluation of a checkpoint).
+    ``features`` / ``graph`` (configs) replace the ones the datamodule config names (evaluation of a checkpoint);
+    ``data`` replaces ``cfg.data`` (the pre-training data) and ``overrides`` replaces datamodule options.
     """
     node = cfg.datamodule
+    data = cfg.data if data is None else data
     backend = instantiate(features["backend"] if features is not None else node.backend)
     builder = instantiate(graph if graph is not None else node.builder)
     kwargs = {k: resolved(node[k]) for k in node if k not in ("_target_", "backend", "builder")}
+    kwargs |= {"name": data.name, **(resolved(overrides) or {})}
     cls = get_class(node._target_)
-    splits = {k: functools.partial(instantiate, v) for k, v in cfg.data.splits.items() if v is not None}
+    splits = {k: functools.partial(instantiate, v) for k, v in data.splits.items() if v is not None}
     return cls(splits=splits, backend=backend, builder=builder, **kwargs)
 
 
@@ -78,19 +83,52 @@ def _best(trainer: L.Trainer, cls: type[L.LightningModule], module: L.LightningM
     return module
 
 
-def fit_stage1(cfg: DictConfig, datamodule: VideoObjectDataModule, run_dir: Path) -> FrameModule:
-    """Stage 1 (or its checkpoint, when ``stage1.checkpoint`` is given)."""
-    if cfg.stage1.checkpoint:
-        log.info("stage 1 from %s", cfg.stage1.checkpoint)
-        return FrameModule.load_from_checkpoint(cfg.stage1.checkpoint, map_location="cpu")
-    module = FrameModule(
+def _frame_module(cfg: DictConfig, module_options: Any) -> FrameModule:
+    return FrameModule(
         frame_model=resolved(cfg.model.frame_model),
         name=cfg.model.frame_name,
         mean_name=cfg.model.get("mean_name"),
         negatives=cfg.eval.negatives,
         provenance=provenance(cfg),
-        **resolved(cfg.stage1.module),
+        **resolved(module_options),
     )
+
+
+def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
+    """Self-supervised pre-training of the frame model (``cfg.pretrain``; None when it is not configured).
+
+    The frame model trains as in stage 1, on the pre-training data's frames (random views of real images:
+    positives are the views of one region, negatives the other regions of the batch); its validation split is
+    the main data's, so the epoch kept is chosen on the task's own validation videos.
+    """
+    pre = cfg.get("pretrain")
+    if not pre:
+        return None
+    module = _frame_module(cfg, OmegaConf.merge(cfg.stage1.module, pre.get("module") or {}))
+    splits = {**resolved(pre.data.splits), "val": resolved(cfg.data.splits.get("val"))}
+    data = OmegaConf.create({"name": pre.data.name, "splits": splits})
+    datamodule = make_datamodule(cfg, data=data, overrides=pre.get("datamodule"))
+    datamodule.sample = "frames"
+    has_val = datamodule.has_split("val")
+    trainer = _trainer(cfg, "stage0", pre.max_epochs, has_val, run_dir)
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule, ckpt_path=pre.get("resume"))
+    log.info("stage 0 (pre-training) trained in %.0f s", time.perf_counter() - start)
+    return _best(trainer, FrameModule, module)
+
+
+def fit_stage1(
+    cfg: DictConfig, datamodule: VideoObjectDataModule, run_dir: Path, start_from: FrameModule | None = None
+) -> FrameModule:
+    """Stage 1 (or its checkpoint, when ``stage1.checkpoint`` is given), from ``start_from``'s weights if given."""
+    if cfg.stage1.checkpoint:
+        log.info("stage 1 from %s", cfg.stage1.checkpoint)
+        return FrameModule.load_from_checkpoint(cfg.stage1.checkpoint, map_location="cpu")
+    module = _frame_module(cfg, cfg.stage1.module)
+    if start_from is not None:
+        module.frame_model.load_state_dict(start_from.frame_model.state_dict(), strict=True)
+    if cfg.stage1.max_epochs == 0 and start_from is not None:
+        return module
     datamodule.sample = "frames"
     has_val = datamodule.has_split("val")
     trainer = _trainer(cfg, "stage1", cfg.stage1.max_epochs, has_val, run_dir)

@@ -1,4 +1,5 @@
-"""`python -m airobject_pyg.train [experiment=<name>]`: data -> keypoints -> stage 1 -> stage 2 -> test results."""
+"""`python -m airobject_pyg.train [experiment=<name>]`: data -> keypoints -> [pre-training] -> stage 1 -> stage 2 ->
+test results."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from .pipeline import evaluate_and_write, fit_stage1, fit_stage2, make_datamodule, seed_and_log
+from .pipeline import evaluate_and_write, fit_stage0, fit_stage1, fit_stage2, make_datamodule, seed_and_log
 
 log = logging.getLogger(__name__)
 
@@ -18,7 +19,8 @@ def main(cfg: DictConfig) -> dict:
     seed_and_log(cfg)
     run_dir = Path(cfg.paths.output_dir)
     datamodule = make_datamodule(cfg)  # Trainer.fit calls its prepare_data: data generation and extraction
-    stage1 = fit_stage1(cfg, datamodule, run_dir)
+    pretrained = fit_stage0(cfg, run_dir)
+    stage1 = fit_stage1(cfg, datamodule, run_dir, start_from=pretrained)
     stage2 = fit_stage2(cfg, datamodule, stage1, run_dir) if cfg.model.get("temporal") else None
     results = evaluate_and_write(cfg, datamodule, stage2 or stage1, run_dir)
     log.info("run directory: %s", run_dir)

@@ -13,6 +13,7 @@ defaults:
   - logger: csv
   - paths: default
   - eval: default
+  - pretrain: none
   - experiment: null
 
 seed: 0

@@ -304,7 +304,8 @@ class FeatureCache:
     def for_dataset(
         cls, cache_dir: str | Path, backend: KeypointBackend, name: str, dataset: VideoDataset, **kwargs
     ) -> FeatureCache:
-        """The cache of a dataset: ``<name>-<first 8 hex digits of the SHA-1 of its resolved root>``.
+        """The cache of a dataset: ``<name>-<first 8 hex digits of the SHA-1 of its resolved root>`` (of its parts'
+        roots, one per line, for a `VideoUnion`).
 
         The root's hash keeps two datasets of one config name (another ``data.root``, or splits with their own
         roots) apart; splits read from one root share a directory, so a video in two splits is extracted once.
@@ -316,7 +317,8 @@ class FeatureCache:
             dataset: The dataset; only its ``root`` is read.
             **kwargs: Passed on to `FeatureCache`.
         """
-        where = str(Path(dataset.root).resolve())
+        parts = getattr(dataset, "parts", None) or [dataset]
+        where = "\n".join(str(Path(p.root).resolve()) for p in parts)
         return cls(cache_dir, backend, f"{name}-{hashlib.sha1(where.encode()).hexdigest()[:8]}", **kwargs)
 
     def path(self, video_name: str) -> Path:

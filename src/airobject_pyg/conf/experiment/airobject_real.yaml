@@ -1,0 +1,23 @@
+# @package _global_
+# AirObject trained for real video: stage 0 self-supervised pre-training on random views of real images
+# (pretrain=coco_davis), stage 1 and 2 on real labelled video mixed with optical-flow pseudo-tracks and the
+# built-in data (data=real_mix), cross-video negatives in training and evaluation, batches from several videos,
+# the TCN started from the trained 2D head. Validated and reported on the 10 DAVIS-2016 validation videos.
+defaults:
+  - override /data: real_mix
+  - override /pretrain: coco_davis
+  - override /model/temporal: tcn
+eval:
+  negatives: cross_video
+datamodule:
+  # Several videos per batch: single-object videos get negatives, BatchNorm sees mixed statistics.
+  videos_per_batch: 4
+stage1:
+  max_epochs: 4
+  module:
+    train_negatives: cross_video
+stage2:
+  max_epochs: 6
+  init_from_frame_head: true
+  module:
+    train_negatives: cross_video
