@@ -16,7 +16,14 @@ from airobject_pyg.pipeline import make_datamodule, provenance, resolved
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 NETVLAD_SMALL = ["model.frame_model.netvlad.num_clusters=4"]
-SMALL = {"baseline_netvlad": NETVLAD_SMALL, "baseline_seqnet": [*NETVLAD_SMALL, "model.temporal.out_dim=64"]}
+PRETRAIN_SMALL = [*SMALL_MODEL, "pretrain.data.splits.train.limit=4"]
+SMALL = {
+    "baseline_netvlad": NETVLAD_SMALL,
+    "baseline_seqnet": [*NETVLAD_SMALL, "model.temporal.out_dim=64"],
+    "pretrain": PRETRAIN_SMALL,
+    "airobject_real": PRETRAIN_SMALL,
+}
+NEEDS_SHARED_DATA = {"pretrain", "airobject_real"}  # their pre-training images are COCO's and DAVIS's
 
 
 def tiny(experiment: str) -> list[str]:
@@ -25,18 +32,21 @@ def tiny(experiment: str) -> list[str]:
 
 
 def test_every_experiment_is_tested():
-    assert len(EXPERIMENTS) == 11
+    assert len(EXPERIMENTS) == 13
     assert {"ablation_tcn", "baseline_netvlad", "baseline_seqnet", "ablation_topology"} <= set(EXPERIMENTS)
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_experiment_fast_dev_run(experiment, tmp_path, tiny_home):
+    if experiment in NEEDS_SHARED_DATA:
+        shared_data()
     cfg = compose_config("train", [*tiny(experiment), "+trainer.fast_dev_run=true"], tmp_path, tiny_home)
     results = train.main(cfg)
     written = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {k for k in written if not k.startswith("_")}
     assert (tmp_path / "pr_curve.png").stat().st_size > 0
-    expected = {cfg.model.frame_name} | ({cfg.model.name} if cfg.model.get("temporal") else set())
+    expected = {cfg.model.frame_name, "baseline_mean_descriptor"}
+    expected |= {cfg.model.name} if cfg.model.get("temporal") else set()
     assert expected <= set(results)
     for summary in results.values():
         assert 0.0 <= summary["pr_auc"] <= 1.0

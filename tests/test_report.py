@@ -161,3 +161,16 @@ def test_report_runs_as_a_module(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "| AirObject | 80.00 | 100.00 | 88.89 | 85.00 |" in done.stdout
     assert (tmp_path / "pr_curves.png").is_file()
+
+
+def test_report_spread_gives_mean_and_std_over_seed_runs(tmp_path, capsys):
+    meta = {"dataset": "davis2016_split", "negatives": "cross_video"}
+    runs = [
+        write_run(tmp_path / str(seed), {"airobject": r, "floor": TOY}, meta) for seed, r in enumerate([TOY, BETTER])
+    ]
+    assert report.main([*map(str, runs), "--spread", "--out", str(tmp_path)]) == 0
+    table = capsys.readouterr().out
+    # PR-AUC 68.75 and 85.00: mean 76.88, sample std 11.49; the floor is the same in both runs (std 0).
+    assert "| airobject | " in table and "76.88 ± 11.49" in table
+    rows = [line for line in table.splitlines() if line.startswith(("| airobject", "| floor"))]
+    assert "68.75 ± 0.00" in rows[1] and all(row.endswith("| 2 |") for row in rows)

@@ -4,13 +4,15 @@ Reads ``<run dir>/results.json`` of each run (layout: `airobject_pyg.eval.result
 shape of the paper's Table 1 (a row per method; Precision, Recall and F1 at the best-F1 threshold and the PR-AUC,
 in %, a group of columns per dataset when the runs name their dataset in ``_meta``) and writes all PR curves into
 one PNG, ``<DIR>/pr_curves.png`` (a panel per dataset). A method that more than one run reports for the same
-dataset is shown as ``<run>/<method>`` for every such run. The table goes to stdout, messages to stderr; a missing
-or malformed file stops it with exit status 2 and a message naming the file.
+dataset is shown as ``<run>/<method>`` for every such run; with ``--spread`` (runs that differ only by seed, e.g. a
+Hydra multirun ``-m seed=0,1,2``) such a method is one row of ``mean ± std (n runs)`` instead. The table goes to
+stdout, messages to stderr; a missing or malformed file stops it with exit status 2 and a message naming the file.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -108,6 +110,36 @@ def markdown_table(entries: Sequence[Entry]) -> str:
     return "\n".join(lines)
 
 
+def spread_table(entries: Sequence[Entry]) -> str:
+    """The markdown table with one row per method: ``mean ± std`` (sample std, in %) over the runs that give it,
+    and the number of runs."""
+    groups = list(dict.fromkeys(entry.group for entry in entries))
+    methods = list(dict.fromkeys(entry.method for entry in entries))
+    values: dict[tuple, list[dict]] = {}
+    for entry in entries:
+        values.setdefault((entry.method, entry.group), []).append(entry.summary)
+    header = ["Method"]
+    for group in groups:
+        label = "" if group is None else f"{group} "
+        header += [f"{label}{SHORT_HEADERS[key]}" for key, _ in COLUMNS] + [f"{label}runs"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
+    for method in methods:
+        row = [method]
+        for group in groups:
+            summaries = values.get((method, group), [])
+            for key, _ in COLUMNS:
+                numbers = [100 * s[key] for s in summaries]
+                if not numbers:
+                    row.append("-")
+                elif len(numbers) == 1:
+                    row.append(f"{numbers[0]:.2f}")
+                else:
+                    row.append(f"{statistics.mean(numbers):.2f} ± {statistics.stdev(numbers):.2f}")
+            row.append(str(len(summaries)))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def plot_entries(entries: Sequence[Entry], path: Path) -> Path:
     """All PR curves in one PNG, a panel per group."""
     names = row_names(entries)
@@ -125,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("runs", nargs="+", type=Path, help=f"run directories, each with a {RESULTS_FILE}")
     parser.add_argument(
+        "--spread", action="store_true", help="one row per method: mean ± std over the runs (e.g. seeds)"
+    )
+    parser.add_argument(
         "--out", type=Path, default=Path("."), help=f"directory for {PLOT_FILE} (default: the current directory)"
     )
     return parser
@@ -135,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         entries = load_entries(args.runs)
-        table = markdown_table(entries)
+        table = spread_table(entries) if args.spread else markdown_table(entries)
         plot = plot_entries(entries, args.out / PLOT_FILE)
     except ResultsError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -54,6 +54,9 @@ stage2:
     hardest_negative: true
     reduction: mean
     train_negatives: within_video
+    # Train from the frozen encoder's per-frame outputs, computed once (TCN, SLP, 3D baseline only): the same
+    # loss and gradients at a fraction of the cost, so stage 2 can train long on a CPU.
+    cached_features: false
 
 hydra:
   run:

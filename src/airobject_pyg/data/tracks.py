@@ -6,6 +6,7 @@ import random
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
+import torch
 from torch.utils.data import Sampler
 from torch_geometric.data import Data
 
@@ -152,19 +153,35 @@ def sequence_samples(
     return samples
 
 
+def frame_offsets(tracks: Sequence[ObjectTrack]) -> list[int]:
+    """Where each track's frames start in the flat numbering of all frames of all tracks (``frame_key``)."""
+    offsets, total = [], 0
+    for tr in tracks:
+        offsets.append(total)
+        total += len(tr.frames)
+    return offsets
+
+
 class SampleDataset:
-    """Map-style dataset of `ObjectSequence`s built on access from tracks and samples."""
+    """Map-style dataset of `ObjectSequence`s built on access from tracks and samples.
+
+    Each sequence also carries ``frame_key`` ``[num_frames]``: its frames' positions in the flat numbering of all
+    frames of all tracks (`frame_offsets`), the rows of a per-frame feature cache (`FrameFeatureCache`).
+    """
 
     def __init__(self, tracks: Sequence[ObjectTrack], samples: Sequence[Sample]):
         self.tracks = tracks
         self.samples = list(samples)
+        self.offsets = frame_offsets(tracks)
 
     def __len__(self) -> int:
         return len(self.samples)
 
     def __getitem__(self, i: int) -> ObjectSequence:
         s = self.samples[i]
-        return self.tracks[s.track].sequence(s.positions)
+        seq = self.tracks[s.track].sequence(s.positions)
+        seq.frame_key = torch.tensor([self.offsets[s.track] + p for p in s.positions])
+        return seq
 
 
 class VideoBatchSampler(Sampler[list[int]]):

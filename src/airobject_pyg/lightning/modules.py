@@ -15,6 +15,7 @@ from hydra.utils import instantiate
 from ..inference import Describer, Descriptors
 from ..nn.losses import dense_feature_loss, matching_loss, sparse_location_loss
 from ..sequence import frame_to_sequence, total_frames
+from .frame_cache import FrameFeatureCache
 
 TRAIN_NEGATIVES = ("within_video", "cross_video")
 
@@ -146,6 +147,9 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         frame_name: Results name of the stage-1 model's single-frame method (reported beside).
         mean_name: Results name of the mean of frame descriptors (the 3D baseline), ``None`` to skip.
         lr, margin, hardest_negative, reduction, negatives, train_negatives, provenance: As for `FrameModule`.
+        cached_features: Train from the frozen frame model's per-frame outputs, computed once for every training
+            frame at the start of fitting (`FrameFeatureCache`; the same loss and gradients, without running the
+            graph encoder at every step). Only for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline).
     """
 
     def __init__(
@@ -162,6 +166,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         negatives: str = "within_video",
         train_negatives: str = "within_video",
         provenance: dict | None = None,
+        cached_features: bool = False,
     ):
         super().__init__()
         negative_groups(train_negatives, torch.zeros(0))
@@ -170,6 +175,12 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         self.frame_model.requires_grad_(False)
         self.frame_model.eval()
         self.temporal = instantiate(temporal)
+        if cached_features and not getattr(self.temporal, "supports_frame_sums", False):
+            raise ValueError(
+                f"cached_features needs a temporal encoder that pools per frame first (TCN, SLP, MeanOfFrames); "
+                f"{type(self.temporal).__name__} does not"
+            )
+        self.frame_cache: FrameFeatureCache | None = None
         self.negatives = negatives
         self.main_method = name
         self.describer = Describer(self.frame_model, frame_name, self.temporal, name, mean_name=mean_name)
@@ -199,16 +210,29 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         """Whether the temporal encoder has parameters to train (the 3D baseline has none)."""
         return any(p.requires_grad for p in self.temporal.parameters())
 
+    def on_fit_start(self) -> None:
+        if self.hparams.cached_features:
+            tracks = self.trainer.datamodule.load_tracks("train")
+            self.frame_cache = FrameFeatureCache.build(self.frame_model, tracks, device=self.device)
+
     def forward(self, batch) -> torch.Tensor:
         with torch.no_grad():
             out = self.frame_model(batch)
         fd = out.descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
         return self.temporal(out.nodes, batch, fd)
 
+    def cached_forward(self, batch) -> torch.Tensor:
+        """`forward` from the frame cache: the rows of the batch's frames (``batch.frame_key``)."""
+        cache, key = self.frame_cache, batch.frame_key
+        sequence = frame_to_sequence(batch)
+        return self.temporal.from_frame_sums(
+            cache.sums[key], cache.counts[key], cache.descriptors[key], sequence, batch.num_graphs
+        )
+
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         hp = self.hparams
         loss = matching_loss(
-            self(batch),
+            self.cached_forward(batch) if self.frame_cache is not None else self(batch),
             batch.obj,
             margin=hp.margin,
             reduction=hp.reduction,

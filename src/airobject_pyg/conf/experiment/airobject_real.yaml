@@ -21,3 +21,4 @@ stage2:
   init_from_frame_head: true
   module:
     train_negatives: cross_video
+    cached_features: true

@@ -75,6 +75,26 @@ class TemporalEncoder(nn.Module):
         if self.uses_frame_descriptors:
             check_frame_tensor(frame_descriptors, "frame_descriptors", batch, self.d_o, owner)
 
+    supports_frame_sums: ClassVar[bool] = False
+    """Whether `from_frame_sums` gives this encoder's output (encoders that pool per frame before anything else)."""
+
+    def from_frame_sums(
+        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
+    ) -> Tensor:
+        """The encoder's output from per-frame sums of ``x_s`` (stage 2 from cached stage-1 features).
+
+        Args:
+            sums: ``[F, D_o]`` sum of each frame's node features ``x_s``.
+            counts: ``[F]`` each frame's node count.
+            frame_descriptors: ``[F, D]`` each frame's 2D descriptor.
+            sequence: ``[F]`` the sequence of each frame, ``0..num_sequences-1``.
+            num_sequences: B.
+
+        Returns:
+            ``[B, out_dim]``, equal to ``forward`` on the same frames' nodes.
+        """
+        raise NotImplementedError(f"{type(self).__name__} cannot be computed from per-frame sums")
+
     def init_from_head(self, head: nn.Module) -> bool:
         """Start from a trained 2D head where the encoder pools with a TCN (``self.tcn``: the attention TCN, the
         temporal GAT, unique features); see `TCN.init_from_head`. Returns whether it took the head's weights."""

@@ -31,9 +31,17 @@ class SLP(TemporalEncoder):
         - output: ``[B, D_o]``, unit rows (a zero row if the ReLU kills every unit of every frame).
     """
 
+    supports_frame_sums = True
+
     def __init__(self, d_o: int = 2048) -> None:
         super().__init__(d_o, d_o)
         self.lin = nn.Linear(d_o, d_o)
+
+    def from_frame_sums(
+        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
+    ) -> Tensor:
+        hidden = torch.relu(self.lin(sums))
+        return F.normalize(scatter(hidden, sequence, dim=0, dim_size=num_sequences, reduce="mean"), dim=1)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
         """Encode every sequence of ``batch``.
@@ -69,9 +77,16 @@ class MeanOfFrames(TemporalEncoder):
     """
 
     uses_frame_descriptors: ClassVar[bool] = True
+    supports_frame_sums = True
 
     def __init__(self, d_o: int = 2048) -> None:
         super().__init__(d_o, d_o)
+
+    def from_frame_sums(
+        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
+    ) -> Tensor:
+        mean = scatter(frame_descriptors, sequence, dim=0, dim_size=num_sequences, reduce="mean")
+        return F.normalize(mean, dim=1)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
         """Average the frame descriptors of every sequence.

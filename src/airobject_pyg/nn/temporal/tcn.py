@@ -34,10 +34,20 @@ class TCN(TemporalEncoder):
         - output: ``[B, D_o]``, unit rows.
     """
 
+    supports_frame_sums = True
+
     def __init__(self, d_o: int = 2048) -> None:
         super().__init__(d_o, d_o)
         self.conv = nn.Conv1d(d_o, d_o, kernel_size=1)
         self.reset_parameters()
+
+    def from_frame_sums(
+        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
+    ) -> Tensor:
+        total = scatter(sums, sequence, dim=0, dim_size=num_sequences, reduce="sum")
+        nodes = scatter(counts.to(sums.dtype), sequence, dim=0, dim_size=num_sequences, reduce="sum")
+        mean = total / nodes.clamp(min=1)[:, None]
+        return F.normalize(F.linear(mean, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
 
     def reset_parameters(self) -> None:
         """Default (Kaiming-uniform) weights, zero bias."""
