@@ -190,7 +190,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         self.frame_model.load_state_dict(state_dict, strict=True)
 
     def init_temporal_from_frame_head(self) -> bool:
-        """Start the temporal encoder from the trained 2D head, where it has that form (`TemporalEncoder.init_from_head`).
+        """Start the temporal encoder from the trained 2D head, where it can (`TemporalEncoder.init_from_head`).
 
         The pooled TCN is ``normalize(W mean(x_s) + b)`` and the 2D head ``normalize(W' sum_frame(x_s) + b')``: with
         ``W = W'`` and ``b = 0`` the untrained stage 2 is a node-weighted 3D baseline, so training can only start
