@@ -202,3 +202,26 @@ def test_evaluate_a_checkpoint_on_real_davis(tmp_path, tiny_home):
     wrong = compose_config("evaluate", [*overrides, "features=orb_teblid"], tmp_path / "eval2", tiny_home)
     with pytest.raises(ValueError, match="dim 128"):
         evaluate.main(wrong)
+
+
+def test_a_tiny_real_data_run_learns(tmp_path, tiny_home):
+    """Stage 0 on random views of 40 real COCO photos (the first source's first images), validated on 4 real DAVIS-2016 videos (cross-video): the
+    trained 2D baseline beats the same model untrained by 2 PR-AUC points."""
+    shared_data()
+    val = "[boat,car-turn,hike,surf]"
+    overrides = [
+        "experiment=pretrain",
+        *SMALL_MODEL,
+        "pretrain.data.splits.train.limit=40",
+        "pretrain.max_epochs=2",
+        f"data.splits.val.videos={val}",
+        "seed=0",
+    ]
+    cfg = compose_config("train", overrides, tmp_path, tiny_home)
+    results = train.main(cfg)
+    untrained = FrameModule(frame_model=resolved(cfg.model.frame_model), name=cfg.model.frame_name)
+    dm = make_datamodule(cfg)
+    before = evaluate_module(cfg, dm, untrained)
+    gain = results["2d_baseline"]["pr_auc"] - before["2d_baseline"]["pr_auc"]
+    # Measured: 58.0 -> 62.5 (seed 0). Half of that gain is the bar.
+    assert gain > 0.02, (before["2d_baseline"]["pr_auc"], results["2d_baseline"]["pr_auc"])

@@ -7,17 +7,21 @@ defaults:
   - override /data: real_mix
   - override /pretrain: coco_davis
   - override /model/temporal: tcn
+pretrain:
+  # One epoch already lifts the 2D baseline from the floor's 60.9 to 70.9 on the validation videos (README).
+  max_epochs: 2
 eval:
   negatives: cross_video
 datamodule:
   # Several videos per batch: single-object videos get negatives, BatchNorm sees mixed statistics.
   videos_per_batch: 4
 stage1:
-  max_epochs: 4
+  max_epochs: 3
   module:
     train_negatives: cross_video
 stage2:
-  max_epochs: 6
+  # Cheap from the cached stage-1 features: train long.
+  max_epochs: 10
   init_from_frame_head: true
   module:
     train_negatives: cross_video
