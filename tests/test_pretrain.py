@@ -219,3 +219,16 @@ def test_flow_tracks_dataset_on_real_frames(tmp_path):
     clip = tracks.load("bear_clip00")
     assert len(clip.frames) == 4 and len(clip.frames[0].masks) >= 3
     assert set(clip.frames[-1].masks) <= set(clip.frames[0].masks)
+
+
+def test_sources_without_any_region_are_a_clear_error(tmp_path):
+    folder = tmp_path / "flat"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a.png"), np.full((120, 160), 90, np.uint8))
+    with pytest.raises(DatasetError, match="no source image gave a region"):
+        HomographyViews(tmp_path / "out", [ImageFolder(folder)])
+    assert not any((tmp_path / "out").glob("views-*"))  # nothing half-made is left to be read later
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(DatasetError, match="holds no image"):
+        ImageFolder(empty).images_list()

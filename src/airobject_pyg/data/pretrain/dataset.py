@@ -80,7 +80,8 @@ def _generate_once(directory: Path, settings: dict, fill: Callable[[Path], dict]
     tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", suffix=".tmp", dir=directory.parent))
     try:
         counts = fill(tmp)
-        if not any((tmp / "JPEGImages").glob("*")) if (tmp / "JPEGImages").is_dir() else True:
+        written = tmp / "JPEGImages"
+        if not written.is_dir() or not any(written.iterdir()):
             raise DatasetError(f"generating {directory.name}: no source image gave a region ({counts})")
         stamp = json.dumps({"settings": settings, "counts": counts}, indent=2, sort_keys=True) + "\n"
         (tmp / STAMP).write_text(stamp)
