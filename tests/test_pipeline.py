@@ -225,3 +225,15 @@ def test_a_tiny_real_data_run_learns(tmp_path, tiny_home):
     gain = results["2d_baseline"]["pr_auc"] - before["2d_baseline"]["pr_auc"]
     # Measured: 58.0 -> 62.5 (seed 0). Half of that gain is the bar.
     assert gain > 0.02, (before["2d_baseline"]["pr_auc"], results["2d_baseline"]["pr_auc"])
+
+
+def test_pretraining_settings_without_data_are_a_clear_error(tmp_path, tiny_home):
+    from airobject_pyg.pipeline import fit_stage0
+
+    cfg = compose_config("train", ["experiment=airobject_real", "pretrain=none"], tmp_path, tiny_home)
+    with pytest.raises(ValueError, match="pretrain has settings .* but no data"):
+        fit_stage0(cfg, tmp_path)
+    skipped = compose_config(
+        "train", ["experiment=airobject_real", "pretrain=none", "stage1.checkpoint=x.ckpt"], tmp_path, tiny_home
+    )
+    assert fit_stage0(skipped, tmp_path) is None

@@ -95,7 +95,8 @@ def _frame_module(cfg: DictConfig, module_options: Any) -> FrameModule:
 
 
 def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
-    """Self-supervised pre-training of the frame model (``cfg.pretrain``; None when it is not configured).
+    """Self-supervised pre-training of the frame model (``cfg.pretrain``; None when it is not configured, or when
+    stage 1 comes from a checkpoint).
 
     The frame model trains as in stage 1, on the pre-training data's frames (random views of real images:
     positives are the views of one region, negatives the other regions of the batch); its validation split is
@@ -104,6 +105,14 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     pre = cfg.get("pretrain")
     if not pre:
         return None
+    if cfg.stage1.checkpoint:
+        log.info("stage 0 skipped: stage 1 comes from %s", cfg.stage1.checkpoint)
+        return None
+    if not pre.get("data"):
+        raise ValueError(
+            f"pretrain has settings ({sorted(pre)}) but no data: choose one with pretrain=coco_davis or "
+            "pretrain=folder pretrain.root=<images>, or pretrain=none"
+        )
     module = _frame_module(cfg, OmegaConf.merge(cfg.stage1.module, pre.get("module") or {}))
     splits = {**resolved(pre.data.splits), "val": resolved(cfg.data.splits.get("val"))}
     data = OmegaConf.create({"name": pre.data.name, "splits": splits})
