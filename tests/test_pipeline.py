@@ -205,8 +205,8 @@ def test_evaluate_a_checkpoint_on_real_davis(tmp_path, tiny_home):
 
 
 def test_a_tiny_real_data_run_learns(tmp_path, tiny_home):
-    """Stage 0 on random views of 40 real COCO photos (the first source's first images), validated on 4 real DAVIS-2016 videos (cross-video): the
-    trained 2D baseline beats the same model untrained by 2 PR-AUC points."""
+    """Stage 0 on random views of 40 real COCO photos (the first source's first images), validated on 4 real
+    DAVIS-2016 videos (cross-video): the trained 2D baseline beats the same model untrained by 2 PR-AUC points."""
     shared_data()
     val = "[boat,car-turn,hike,surf]"
     overrides = [
