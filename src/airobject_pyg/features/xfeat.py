@@ -85,10 +85,6 @@ class XFeat(KeypointBackend):
         self._xfeat.dev = self.device
         self._xfeat.to(self.device).eval()
 
-    @property
-    def top_k(self) -> int:
-        return self.max_keypoints
-
     def settings(self) -> dict:
         return {
             "weights_sha1": self.weights_sha1,
