@@ -232,3 +232,23 @@ def test_sources_without_any_region_are_a_clear_error(tmp_path):
     empty.mkdir()
     with pytest.raises(DatasetError, match="holds no image"):
         ImageFolder(empty).images_list()
+
+
+def test_unlabelled_videos_read_image_folders_and_video_files(tmp_path):
+    from airobject_pyg.data.pretrain import UnlabelledVideos
+
+    rng = np.random.default_rng(0)
+    (tmp_path / "frames").mkdir()
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / "frames" / f"{i:03d}.jpg"), rng.integers(0, 255, (64, 80, 3), dtype=np.uint8))
+    writer = cv2.VideoWriter(str(tmp_path / "clip.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 5, (80, 64))
+    for _ in range(4):
+        writer.write(rng.integers(0, 255, (64, 80, 3), dtype=np.uint8))
+    writer.release()
+    videos = UnlabelledVideos(tmp_path, cache=tmp_path / ".decoded")
+    assert videos.names() == ["clip", "frames"]
+    clip = videos.load("clip")
+    assert len(clip.frames) == 4 and (clip.height, clip.width) == (64, 80) and not clip.frames[0].masks
+    assert len(videos.load("frames").frames) == 3
+    with pytest.raises(DatasetError, match="no video 'other'"):
+        videos.load("other")

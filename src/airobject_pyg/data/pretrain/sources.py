@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from airobject_pyg.data.video import DatasetError, VideoDataset
+from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -244,9 +244,7 @@ class UnlabelledVideos:
     def __len__(self) -> int:
         return len(self._videos)
 
-    def load(self, name: str):
-        from airobject_pyg.data.video import Frame, Video
-
+    def load(self, name: str) -> Video:
         if name not in self._videos:
             raise DatasetError(f"video folder {self.root} has no video {name!r}")
         path = self._videos[name]
