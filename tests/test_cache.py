@@ -215,7 +215,7 @@ def test_corrupt_or_truncated_files_are_recomputed_with_a_warning(dataset, tmp_p
     assert not cache.has("a") and not cache.has("b")
     with pytest.raises(CacheError, match=r"a\.npz is unreadable"):
         cache.load("a")
-    with pytest.warns(UserWarning, match="unreadable: extracting the video again"):
+    with pytest.warns(UserWarning, match="unreadable or of an older format: extracting the video again"):
         stats = cache.extract(dataset, progress=False)
     assert cache.backend.calls == 8 and stats.frames == 8
     assert np.array_equal(cache.load("a").frames[0][1].keypoints, good.frames[0][1].keypoints)
@@ -317,7 +317,7 @@ def test_bad_inputs_name_the_file(dataset, tmp_path):
     with pytest.raises(DatasetError, match=r"mask of object 2 for frame .*b/00002\.png has shape \[49, 64\]"):
         cache.extract(bad, progress=False)
     (dataset.root / "a" / "00001.png").write_bytes(b"garbage")
-    with pytest.raises(DatasetError, match=r"cannot read frame image .*a/00001\.png: OpenCV cannot decode it"):
+    with pytest.raises(DatasetError, match=r"cannot read image .*a/00001\.png: OpenCV cannot decode it"):
         FeatureCache(tmp_path / "c2", GridBackend(), "tiny").extract(dataset, progress=False)
     frame = Frame(tmp_path / "missing.jpg", {})
     with pytest.raises(DatasetError, match="missing.jpg: it does not exist"):

@@ -7,5 +7,8 @@ defaults:
 
 # Splits of `data.splits` to extract; those the data config lacks are skipped.
 splits: [train, val, test]
+# An unreadable frame image (missing, truncated, undecodable): "error" stops with its name, "skip" extracts the
+# frame as one with no objects (a warning each, counted).
+bad_frames: error
 # Progress bars over videos and frames.
 progress: true

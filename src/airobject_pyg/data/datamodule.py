@@ -70,6 +70,7 @@ class VideoObjectDataModule(L.LightningDataModule):
         num_workers: DataLoader workers.
         seed: Seed of the training batch order.
         sample: ``"frames"`` (stage 1) or ``"sequences"`` (stage 2); train.py switches it between the stages.
+        bad_frames: What extraction does with an unreadable frame image (`FeatureCache`): ``"error"`` or ``"skip"``.
     """
 
     def __init__(
@@ -90,8 +91,10 @@ class VideoObjectDataModule(L.LightningDataModule):
         num_workers: int = 0,
         seed: int = 0,
         sample: str = "frames",
+        bad_frames: str = "error",
     ):
         super().__init__()
+        self.bad_frames = bad_frames
         self.name = name
         self.split_factories = dict(splits)
         self.backend = backend
@@ -123,7 +126,9 @@ class VideoObjectDataModule(L.LightningDataModule):
         return self._datasets[split]
 
     def cache(self, split: str) -> FeatureCache:
-        return FeatureCache.for_dataset(self.cache_dir, self.backend, self.name, self.dataset(split))
+        return FeatureCache.for_dataset(
+            self.cache_dir, self.backend, self.name, self.dataset(split), bad_frames=self.bad_frames
+        )
 
     def prepare_data(self) -> None:
         """Generate (built-in data) and extract keypoints for every split; resumes, and skips what is cached."""

@@ -12,14 +12,18 @@ colours, losing the ids).
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
+from airobject_pyg.data.images import is_hidden
 from airobject_pyg.data.splits import Selection, select
-from airobject_pyg.data.video import DatasetError, Frame, Video
+from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
+
+log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg")
 VOID = 255
@@ -92,6 +96,32 @@ def _image_size(path: Path) -> tuple[int, int]:
     return height, width
 
 
+def _files(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
+    """Stem -> file of a folder's files with one of the suffixes; hidden files (``._00000.jpg``) are skipped."""
+    return {p.stem: p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes and not is_hidden(p)}
+
+
+def _warn_gaps(name: str, stems: list[str], annotations: dict[str, Path]) -> None:
+    """Log frames without an annotation PNG between annotated ones, in a video annotated on most frames.
+
+    Such a frame is read as one with no objects; in a densely annotated layout (DAVIS-2017 annotates every frame)
+    a missing PNG is more likely a lost file than an empty frame. Sparse annotation (TAO-VOS) is not reported.
+    """
+    annotated = [i for i, s in enumerate(stems) if s in annotations]
+    if not annotated or 2 * len(annotated) < len(stems):
+        return
+    gaps = [s for s in stems[annotated[0] : annotated[-1] + 1] if s not in annotations]
+    if gaps:
+        log.warning(
+            "DAVIS video %r: %d of %d frames between annotated ones have no annotation PNG (first: %s.png); they "
+            "are read as frames with no objects",
+            name,
+            len(gaps),
+            len(stems),
+            gaps[0],
+        )
+
+
 class DavisDataset:
     """Videos and instance masks in the DAVIS folder layout.
 
@@ -125,7 +155,7 @@ class DavisDataset:
         for folder in (self.image_dir, self.annotation_dir):
             if not folder.is_dir():
                 raise DatasetError(f"DAVIS dataset {self.root}: folder {folder} does not exist")
-        available = sorted(d.name for d in self.image_dir.iterdir() if d.is_dir())
+        available = sorted(d.name for d in self.image_dir.iterdir() if d.is_dir() and not is_hidden(d))
         if not available:
             raise DatasetError(f"DAVIS dataset {self.root}: {self.image_dir} holds no video folder")
         self._selected = select(available, videos, self.image_dir)
@@ -137,6 +167,19 @@ class DavisDataset:
 
     def __len__(self) -> int:
         return len(self._selected)
+
+    def _check_selected(self, name: str) -> None:
+        if name not in self._selected_set:
+            listed = ", ".join(self._selected)
+            raise DatasetError(f"DAVIS dataset {self.root}: no selected video named {name!r} (selected: {listed})")
+
+    def fingerprint(self, name: str) -> str:
+        """`airobject_pyg.data.video.file_stamp` of the video's image and annotation files."""
+        self._check_selected(name)
+        files = list(_files(self.image_dir / name, IMAGE_SUFFIXES).values())
+        if (self.annotation_dir / name).is_dir():
+            files += list(_files(self.annotation_dir / name, (".png",)).values())
+        return file_stamp(sorted(files))
 
     def load(self, name: str) -> Video:
         """Read one video and decode its masks.
@@ -152,17 +195,15 @@ class DavisDataset:
                 no annotation folder, an annotation has no image of the same stem, the frames differ in size, or a
                 mask's size differs from its frame's (the message names both files and sizes).
         """
-        if name not in self._selected_set:
-            listed = ", ".join(self._selected)
-            raise DatasetError(f"DAVIS dataset {self.root}: no selected video named {name!r} (selected: {listed})")
+        self._check_selected(name)
         image_folder = self.image_dir / name
         annotation_folder = self.annotation_dir / name
-        images = {p.stem: p for p in image_folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES}
+        images = _files(image_folder, IMAGE_SUFFIXES)
         if not images:
             raise DatasetError(f"DAVIS video {name!r}: {image_folder} holds no .jpg image")
         if not annotation_folder.is_dir():
             raise DatasetError(f"DAVIS video {name!r}: annotation folder {annotation_folder} does not exist")
-        annotations = {p.stem: p for p in annotation_folder.iterdir() if p.is_file() and p.suffix.lower() == ".png"}
+        annotations = _files(annotation_folder, (".png",))
         for stem in _frame_order(list(annotations)):
             if stem not in images:
                 raise DatasetError(
@@ -170,6 +211,7 @@ class DavisDataset:
                     f"({image_folder / (stem + '.jpg')} does not exist)"
                 )
         stems = _frame_order(list(images))
+        _warn_gaps(name, stems, annotations)
         first = images[stems[0]]
         height, width = _image_size(first)
         frames = []

@@ -11,7 +11,7 @@ from collections import Counter
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from airobject_pyg.data.video import DatasetError, Video, VideoDataset
+from airobject_pyg.data.video import DatasetError, Video, VideoDataset, fingerprint
 
 Selection = str | os.PathLike | Sequence[str] | None
 
@@ -149,3 +149,9 @@ class VideoUnion:
             roots = ", ".join(str(p.root) for p in self.parts)
             raise DatasetError(f"VideoUnion: no part holds video {name!r} (parts: {roots})")
         return self._owner[name].load(name)
+
+    def fingerprint(self, name: str) -> str | None:
+        """The fingerprint of a video by the part that holds it (None where that part has none)."""
+        if name not in self._owner:
+            raise DatasetError(f"VideoUnion: no part holds video {name!r}")
+        return fingerprint(self._owner[name], name)

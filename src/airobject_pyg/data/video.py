@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
+import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -41,9 +44,27 @@ class Video:
         return sorted({i for f in self.frames for i in f.masks})
 
 
+def file_stamp(paths: Iterable[str | os.PathLike], extra: str = "") -> str:
+    """A digest of files' paths, sizes and modification times (plus ``extra`` text): it changes when a file is
+    edited, replaced, added or removed, without reading the files. A missing file stamps as missing."""
+    digest = hashlib.sha1(extra.encode())
+    for path in paths:
+        try:
+            st = os.stat(path)
+            digest.update(f"{path}\t{st.st_size}\t{st.st_mtime_ns}\n".encode())
+        except FileNotFoundError:
+            digest.update(f"{path}\tmissing\n".encode())
+    return digest.hexdigest()
+
+
 @runtime_checkable
 class VideoDataset(Protocol):
-    """What every reader offers: the selected video names and a lazy `load`."""
+    """What every reader offers: the selected video names and a lazy `load`.
+
+    Readers also offer ``fingerprint(name) -> str``: a cheap digest of what a video is read from (its image and
+    annotation files' sizes and modification times, or its entries in a JSON file), which the feature cache
+    stores and compares so that an edited dataset is extracted again. A reader without it is cached by name only.
+    """
 
     root: Path
 
@@ -52,3 +73,9 @@ class VideoDataset(Protocol):
     def __len__(self) -> int: ...
 
     def load(self, name: str) -> Video: ...
+
+
+def fingerprint(dataset: VideoDataset, name: str) -> str | None:
+    """A dataset's ``fingerprint(name)`` of a video, or None for a reader that has none."""
+    method = getattr(dataset, "fingerprint", None)
+    return method(name) if callable(method) else None

@@ -8,6 +8,7 @@ compressed string), a polygon list (``[[x0, y0, x1, y1, ...], ...]``), or ``null
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -21,7 +22,7 @@ from PIL import Image
 from pycocotools import mask as mask_util
 
 from airobject_pyg.data.splits import Selection, select
-from airobject_pyg.data.video import DatasetError, Frame, Video
+from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
 
 Segmentation = dict[str, Any] | list[list[float]] | None
 
@@ -342,6 +343,15 @@ class YTVISDataset:
                 f"video {name!r}: frame image {path} is {height}x{width} (HxW) but {self.annotation_file} gives the "
                 f"video's masks as {entry.height}x{entry.width}"
             )
+
+    def fingerprint(self, name: str) -> str:
+        """A digest of the video's entries in the JSON (frames, size, every track's segmentations: a content hash,
+        so that editing one video's masks changes only its fingerprint) and of its image files' stamps."""
+        entry = self._entry(name)
+        tracks = [(track.id, track.segmentations) for track in self._tracks[entry.id]]
+        record = json.dumps([entry.file_names, entry.height, entry.width, tracks], sort_keys=True)
+        paths = [self.image_root / file_name for file_name in entry.file_names]
+        return file_stamp(paths, extra=hashlib.sha1(record.encode()).hexdigest())
 
     def load(self, name: str) -> Video:
         """Read one video and decode its masks.

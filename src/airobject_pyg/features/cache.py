@@ -6,12 +6,21 @@ is the data config's name plus a hash of the dataset's root (`FeatureCache.for_d
 file holds, for every frame and every object whose mask is non-empty there, the keypoints inside the mask (pixels),
 their descriptors and the mask's box, as flat arrays plus offsets.
 
-Resuming: videos with a valid file are skipped. Inside a video, the frames done so far are saved to
+Staleness: each video file records the reader's ``fingerprint`` of what the video was read from (image and mask
+files' sizes and modification times, or the video's entries in a JSON file, `airobject_pyg.data.video`); a file
+whose fingerprint differs from the dataset's now is computed again, so edited masks or replaced frames are never
+served from an old cache.
+
+Resuming: videos with a valid, current file are skipped. Inside a video, the frames done so far are saved to
 ``<video>.partial.npz`` when the extraction is interrupted (any exception, Ctrl-C included) and every
 ``checkpoint_seconds``; the next run continues from there. A process killed outright loses at most the frames since
 the last checkpoint. Every file is written to a temporary file in the same directory and moved into place with
 ``os.replace``, so a reader never sees a truncated file; an unreadable file is treated as missing (with a warning)
-and computed again.
+and computed again. Two processes extracting one dataset share the work: each video is extracted under a lock file
+(``.<video>.lock``), a process skips videos another one holds and waits for them at the end.
+
+Unreadable frames (missing, truncated or undecodable images) stop the extraction with the file's name; with
+``bad_frames="skip"`` they are recorded as frames with no objects instead, each with a warning, and counted.
 """
 
 from __future__ import annotations
@@ -27,21 +36,35 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
+from filelock import FileLock, Timeout
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
-from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset
+from airobject_pyg.data.images import UnreadableImageError, read_image
+from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset, fingerprint
 from airobject_pyg.features.base import KeypointBackend
 from airobject_pyg.graphs import mask_box, points_in_mask
 from airobject_pyg.io import atomic_write
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
-_KEYS = ("version", "name", "image_size", "image_paths", "frame", "object", "box", "offset", "keypoints", "descriptors")
+FORMAT_VERSION = 2
+_KEYS = (
+    "version",
+    "name",
+    "source",
+    "image_size",
+    "image_paths",
+    "frame",
+    "object",
+    "box",
+    "offset",
+    "keypoints",
+    "descriptors",
+)
+BAD_FRAMES = ("error", "skip")
 
 Box = tuple[float, float, float, float]
 
@@ -78,12 +101,14 @@ class VideoFeatures:
         frames: Per frame (in time order), object id -> its points, for every object with a non-empty mask there.
         image_size: ``(H, W)`` of the frames.
         image_paths: Each frame's image file, as the dataset reader gave it.
+        source: The reader's fingerprint of the video when it was extracted ("" when the reader has none).
     """
 
     name: str
     frames: list[dict[int, ObjectPoints]]
     image_size: tuple[int, int]
     image_paths: tuple[str, ...] = ()
+    source: str = ""
 
 
 @dataclass
@@ -97,6 +122,8 @@ class ExtractStats:
         object_frames: Object-frames computed (objects with a non-empty mask, summed over those frames).
         empty_object_frames: Of these, object-frames with no keypoint inside the mask (the graph code skips them).
         keypoints: Keypoints inside masks, summed over the computed object-frames.
+        stale: Of the videos not skipped, those whose file was there but computed from other data (re-extracted).
+        bad_frames: Unreadable frames skipped (``bad_frames="skip"``), recorded as frames with no objects.
     """
 
     videos: int = 0
@@ -105,6 +132,8 @@ class ExtractStats:
     object_frames: int = 0
     empty_object_frames: int = 0
     keypoints: int = 0
+    stale: int = 0
+    bad_frames: int = 0
 
     def add_frame(self, points: dict[int, ObjectPoints]) -> None:
         """Count one computed frame."""
@@ -118,15 +147,6 @@ def settings_key(backend: KeypointBackend) -> str:
     """``<backend name>-<first 12 hex digits of the SHA-1 of its settings as sorted JSON>``."""
     text = json.dumps(backend.settings(), sort_keys=True)
     return f"{backend.name}-{hashlib.sha1(text.encode()).hexdigest()[:12]}"
-
-
-def read_image(path: Path) -> np.ndarray:
-    """A frame's image as grey uint8 ``[H, W]``, or a `DatasetError` naming the file."""
-    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        reason = "it does not exist" if not Path(path).exists() else "OpenCV cannot decode it"
-        raise DatasetError(f"cannot read frame image {path}: {reason}")
-    return image
 
 
 def object_points(
@@ -174,7 +194,7 @@ def _read_frame(frame: Frame, image_size: tuple[int, int]) -> np.ndarray:
 
 
 def extract_frames(
-    backend: KeypointBackend, frames: list[Frame], image_size: tuple[int, int]
+    backend: KeypointBackend, frames: list[Frame], image_size: tuple[int, int], skipped: list[Path] | None = None
 ) -> list[dict[int, ObjectPoints]]:
     """Read frames' images, run the backend once on them (`KeypointBackend.detect_batch`: one forward pass for the
     backends that batch) and group each frame's keypoints by object mask.
@@ -183,16 +203,31 @@ def extract_frames(
         backend: The keypoint backend.
         frames: The frames (image paths and masks).
         image_size: The video's ``(H, W)``; every image and mask must have it.
+        skipped: If given, an unreadable image (missing, truncated, undecodable) is not an error: its frame gets no
+            objects, a warning names it and its path is appended here.
 
     Returns:
         Per frame, object id -> points, as `object_points` gives.
 
     Raises:
-        DatasetError: An image cannot be read, or it or a mask has another size (the message names the file).
+        DatasetError: An image cannot be read (unless ``skipped``), or it or a mask has another size (the message
+            names the file).
     """
-    images = [_read_frame(frame, image_size) for frame in frames]
-    detections = backend.detect_batch(images)
-    return [object_points(kp, desc, frame.masks) for frame, (kp, desc) in zip(frames, detections)]
+    images: list[np.ndarray | None] = []
+    for frame in frames:
+        try:
+            images.append(_read_frame(frame, image_size))
+        except UnreadableImageError as error:
+            if skipped is None:
+                raise
+            warnings.warn(f"{error}; the frame is skipped (bad_frames=skip)", stacklevel=2)
+            skipped.append(Path(frame.image_path))
+            images.append(None)
+    detections = iter(backend.detect_batch([image for image in images if image is not None]))
+    return [
+        object_points(*next(detections), frame.masks) if image is not None else {}
+        for frame, image in zip(frames, images)
+    ]
 
 
 def extract_frame(backend: KeypointBackend, frame: Frame, image_size: tuple[int, int]) -> dict[int, ObjectPoints]:
@@ -206,12 +241,15 @@ def _check_name(video_name: str) -> str:
     return video_name
 
 
-def _pack(name: str, frames: list[dict[int, ObjectPoints]], image_size, image_paths, dim: int) -> dict[str, np.ndarray]:
+def _pack(
+    name: str, frames: list[dict[int, ObjectPoints]], image_size, image_paths, dim: int, source: str
+) -> dict[str, np.ndarray]:
     entries = [(t, obj, points) for t, objects in enumerate(frames) for obj, points in objects.items()]
     counts = np.array([len(p) for _, _, p in entries], dtype=np.int64)
     return {
         "version": np.array(FORMAT_VERSION),
         "name": np.array(name),
+        "source": np.array(source),
         "image_size": np.array(image_size, dtype=np.int64),
         "image_paths": np.array(list(image_paths), dtype=str).reshape(len(frames)),
         "frame": np.array([t for t, _, _ in entries], dtype=np.int64),
@@ -257,7 +295,9 @@ def _unpack(path: Path, arrays: dict[str, np.ndarray], dim: int) -> VideoFeature
             keypoints[lo:hi], descriptors[lo:hi], tuple(float(v) for v in box[e])
         )
     height, width = (int(v) for v in arrays["image_size"])
-    return VideoFeatures(str(arrays["name"]), frames, (height, width), tuple(str(n) for n in names))
+    return VideoFeatures(
+        str(arrays["name"]), frames, (height, width), tuple(str(n) for n in names), str(arrays["source"])
+    )
 
 
 def _read(path: Path, dim: int) -> VideoFeatures:
@@ -279,6 +319,8 @@ class FeatureCache:
         dataset_name: The dataset's directory name (`for_dataset` makes it from the config name and the root);
             it may hold ``/`` to nest.
         checkpoint_seconds: Save the frames done so far of the video being extracted at least this often.
+        bad_frames: ``"error"`` (default): an unreadable frame image stops the extraction, naming the file;
+            ``"skip"``: it becomes a frame with no objects (a warning each, counted in `ExtractStats`).
 
     Attributes:
         directory: ``<cache_dir>/<settings_key(backend)>/<dataset_name>``, where the video files go.
@@ -290,7 +332,10 @@ class FeatureCache:
         backend: KeypointBackend,
         dataset_name: str,
         checkpoint_seconds: float = 60.0,
+        bad_frames: str = "error",
     ) -> None:
+        if bad_frames not in BAD_FRAMES:
+            raise ValueError(f"bad_frames must be one of {BAD_FRAMES}, got {bad_frames!r}")
         parts = Path(dataset_name).parts
         if not parts or any(p in (".", "..") for p in parts) or Path(dataset_name).is_absolute():
             raise ValueError(f"dataset_name must be a relative name like 'davis' or 'davis/val', got {dataset_name!r}")
@@ -299,6 +344,7 @@ class FeatureCache:
         self.backend_dir = Path(cache_dir) / settings_key(backend)
         self.directory = self.backend_dir / dataset_name
         self.checkpoint_seconds = float(checkpoint_seconds)
+        self.bad_frames = bad_frames
 
     @classmethod
     def for_dataset(
@@ -328,17 +374,24 @@ class FeatureCache:
     def _partial_path(self, video_name: str) -> Path:
         return self.directory / f"{_check_name(video_name)}.partial.npz"
 
-    def has(self, video_name: str) -> bool:
-        """Whether a video has a usable file: it exists, opens, and has this format's arrays.
+    def _lock_path(self, video_name: str) -> Path:
+        return self.directory / f".{_check_name(video_name)}.lock"
 
-        This reads the archive's index, not the arrays (cheap for a large cache); `load` checks everything.
+    def has(self, video_name: str, source: str | None = None) -> bool:
+        """Whether a video has a usable file: it exists, opens, has this format's arrays and, when ``source`` (the
+        reader's fingerprint now) is given, was computed from that.
+
+        This reads the archive's index and two small arrays, not the features (cheap for a large cache); `load`
+        checks everything.
         """
         path = self.path(video_name)
         if not path.is_file():
             return False
         try:
             with np.load(path, allow_pickle=False) as npz:
-                return set(_KEYS) <= set(npz.files) and int(npz["version"]) == FORMAT_VERSION
+                if not set(_KEYS) <= set(npz.files) or int(npz["version"]) != FORMAT_VERSION:
+                    return False
+                return source is None or str(npz["source"]) == source
         except (OSError, ValueError, EOFError, zipfile.BadZipFile):
             return False
 
@@ -370,8 +423,9 @@ class FeatureCache:
         text = json.dumps(record, indent=2, sort_keys=True) + "\n"
         atomic_write(path, lambda f: f.write(text.encode()))
 
-    def _resume(self, video: Video) -> list[dict[int, ObjectPoints]]:
-        """The frames already done of a video from its partial file (none when there is no usable one)."""
+    def _resume(self, video: Video, source: str) -> list[dict[int, ObjectPoints]]:
+        """The frames already done of a video from its partial file (none when there is no usable one, or when it
+        was computed from other data)."""
         path = self._partial_path(video.name)
         if not path.is_file():
             return []
@@ -381,26 +435,35 @@ class FeatureCache:
             warnings.warn(f"ignoring partial extraction: {error}", stacklevel=3)
             return []
         paths = tuple(str(f.image_path) for f in video.frames[: len(partial.frames)])
-        if partial.image_size != (video.height, video.width) or partial.image_paths != paths:
+        if (
+            partial.image_size != (video.height, video.width)
+            or partial.image_paths != paths
+            or partial.source != source
+        ):
             warnings.warn(f"ignoring partial extraction {path}: its frames are not those of the video", stacklevel=3)
             return []
         return partial.frames
 
-    def _pack_video(self, video: Video, frames: list[dict[int, ObjectPoints]]) -> dict[str, np.ndarray]:
+    def _pack_video(self, video: Video, frames: list[dict[int, ObjectPoints]], source: str) -> dict[str, np.ndarray]:
         paths = [str(f.image_path) for f in video.frames[: len(frames)]]
-        return _pack(video.name, frames, (video.height, video.width), paths, self.backend.dim)
+        return _pack(video.name, frames, (video.height, video.width), paths, self.backend.dim, source)
 
-    def extract_video(self, video: Video, stats: ExtractStats | None = None, progress: bool = False) -> None:
+    def extract_video(
+        self, video: Video, stats: ExtractStats | None = None, progress: bool = False, source: str | None = None
+    ) -> None:
         """Extract one video (continuing from its partial file if any) and write its cache file.
 
         Args:
             video: The video.
             stats: Counts to add the computed frames to.
             progress: Show a progress bar over the frames.
+            source: The reader's fingerprint of the video, recorded in the file (see `has`).
         """
         _check_name(video.name)
+        source = source or ""
         stats = stats if stats is not None else ExtractStats()
-        frames = self._resume(video)
+        skipped: list[Path] | None = [] if self.bad_frames == "skip" else None
+        frames = self._resume(video, source)
         saved = len(frames)
         last_save = time.monotonic()
         bar = tqdm(
@@ -409,20 +472,22 @@ class FeatureCache:
         try:
             todo, step = video.frames[saved:], max(1, int(self.backend.batch_size))
             for start in range(0, len(todo), step):
-                for points in extract_frames(self.backend, todo[start : start + step], (video.height, video.width)):
+                batch = todo[start : start + step]
+                for points in extract_frames(self.backend, batch, (video.height, video.width), skipped):
                     frames.append(points)
                     stats.add_frame(points)
                     bar.update()
                 if time.monotonic() - last_save >= self.checkpoint_seconds and len(frames) < len(video.frames):
-                    self._write(self._partial_path(video.name), self._pack_video(video, frames))
+                    self._write(self._partial_path(video.name), self._pack_video(video, frames, source))
                     saved, last_save = len(frames), time.monotonic()
         except BaseException:
             if len(frames) > saved:
-                self._write(self._partial_path(video.name), self._pack_video(video, frames))
+                self._write(self._partial_path(video.name), self._pack_video(video, frames, source))
             raise
         finally:
             bar.close()
-        self._write(self.path(video.name), self._pack_video(video, frames))
+            stats.bad_frames += len(skipped or [])
+        self._write(self.path(video.name), self._pack_video(video, frames, source))
         with contextlib.suppress(FileNotFoundError):
             self._partial_path(video.name).unlink()
 
@@ -439,16 +504,54 @@ class FeatureCache:
         self._write_settings()
         names = dataset.names()
         stats = ExtractStats(videos=len(names))
-        bar = tqdm(names, desc=f"{self.backend.name} {self.dataset_name}", unit="video", disable=not progress)
-        for name in bar:
-            if self.has(name):
-                stats.cached += 1
+        bar = tqdm(
+            total=len(names), desc=f"{self.backend.name} {self.dataset_name}", unit="video", disable=not progress
+        )
+        held_elsewhere = []
+        for name in names:
+            if not self._extract_locked(dataset, name, stats, progress, wait=False):
+                held_elsewhere.append(name)
                 continue
-            if self.path(name).exists():
-                warnings.warn(f"cache file {self.path(name)} is unreadable: extracting the video again", stacklevel=2)
-            self.extract_video(dataset.load(name), stats, progress)
+            bar.update()
             bar.set_postfix(frames=stats.frames, empty=stats.empty_object_frames)
+        for name in held_elsewhere:  # another process is extracting these: wait for it, then use its file
+            self._extract_locked(dataset, name, stats, progress, wait=True)
+            bar.update()
+        bar.close()
+        if stats.stale:
+            log.info("%s: %d videos were extracted again, their data changed since", self.directory, stats.stale)
         return stats
+
+    def _extract_locked(
+        self, dataset: VideoDataset, name: str, stats: ExtractStats, progress: bool, wait: bool
+    ) -> bool:
+        """Extract one video unless it is cached and current, holding its lock; False when another process holds
+        the lock and ``wait`` is false."""
+        source = fingerprint(dataset, name)
+        if self.has(name, source):
+            stats.cached += 1
+            return True
+        self.directory.mkdir(parents=True, exist_ok=True)
+        lock = FileLock(self._lock_path(name))
+        try:
+            lock.acquire(timeout=-1 if wait else 0)
+        except Timeout:
+            return False
+        try:
+            if self.has(name, source):  # the other process finished it meanwhile
+                stats.cached += 1
+                return True
+            if self.has(name):
+                stats.stale += 1
+            elif self.path(name).exists():
+                warnings.warn(
+                    f"cache file {self.path(name)} is unreadable or of an older format: extracting the video again",
+                    stacklevel=3,
+                )
+            self.extract_video(dataset.load(name), stats, progress, source)
+        finally:
+            lock.release()
+        return True
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({str(self.directory)!r}, backend={self.backend!r})"
@@ -460,7 +563,8 @@ def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractS
     Args:
         cfg: A config with ``features.backend`` and ``features.dim`` (a ``conf/features`` choice), ``data.name`` and
             ``data.splits.<split>`` (instantiable `VideoDataset` s), ``paths.cache_dir`` and ``splits`` (the splits
-            to extract; those that ``data`` lacks are skipped).
+            to extract; those that ``data`` lacks or sets to null are skipped), optionally ``bad_frames``
+            (`FeatureCache`).
         progress: Show progress bars.
 
     Returns:
@@ -476,10 +580,12 @@ def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractS
         )
     results = {}
     for split in cfg.splits:
-        if split not in cfg.data.splits:
+        if cfg.data.splits.get(split) is None:  # absent, or null (YouTube-VIS has no labelled val split)
             log.info("data %s has no %s split: skipped", cfg.data.name, split)
             continue
         dataset = instantiate(cfg.data.splits[split])
-        cache = FeatureCache.for_dataset(cfg.paths.cache_dir, backend, cfg.data.name, dataset)
+        cache = FeatureCache.for_dataset(
+            cfg.paths.cache_dir, backend, cfg.data.name, dataset, bad_frames=cfg.get("bad_frames", "error")
+        )
         results[split] = cache.extract(dataset, progress=progress)
     return results

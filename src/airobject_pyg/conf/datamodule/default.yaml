@@ -3,6 +3,8 @@ _target_: airobject_pyg.data.datamodule.VideoObjectDataModule
 name: ${data.name}
 backend: ${features.backend}
 cache_dir: ${paths.cache_dir}
+# An unreadable frame image: "error" stops with its name; "skip" extracts it as a frame with no objects.
+bad_frames: error
 builder: ${graph}
 # Samples per training batch.
 batch_size: 16

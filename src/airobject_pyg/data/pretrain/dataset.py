@@ -117,6 +117,9 @@ class _Generated:
     def load(self, name: str) -> Video:
         return self._reader.load(name)
 
+    def fingerprint(self, name: str) -> str:
+        return self._reader.fingerprint(name)
+
     def counts(self) -> dict:
         """What the generation made and skipped (from ``done.json``)."""
         return json.loads((self.directory / STAMP).read_text())["counts"]

@@ -18,7 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset
+from airobject_pyg.data.images import is_hidden, read_image
+from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset, file_stamp
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -41,12 +42,8 @@ class SourceImage:
 
 
 def read_bgr(path: Path) -> np.ndarray:
-    """An image file as BGR uint8, or a `DatasetError` naming it."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        reason = "it does not exist" if not path.exists() else "OpenCV cannot decode it"
-        raise DatasetError(f"cannot read image {path}: {reason}")
-    return image
+    """An image file decoded whole as BGR uint8, or a `DatasetError` naming it (`airobject_pyg.data.images`)."""
+    return read_image(path, color=True)
 
 
 class CocoImages:
@@ -133,7 +130,11 @@ class ImageFolder:
         return {"kind": "folder", "root": str(self.root.resolve()), "every": self.every}
 
     def images_list(self) -> list[SourceImage]:
-        files = sorted(p for p in self.root.rglob("*") if p.is_file())
+        files = sorted(
+            p
+            for p in self.root.rglob("*")
+            if p.is_file() and not any(is_hidden(part) for part in p.relative_to(self.root).parts)
+        )
         out = []
         for path in files:
             stem = safe_name(str(path.relative_to(self.root).with_suffix("")))
@@ -211,6 +212,11 @@ class VideoFrames:
         return out
 
 
+def _images(folder: Path) -> list[Path]:
+    """A folder's image files (hidden ones skipped), sorted: the frames of a video folder."""
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not is_hidden(p))
+
+
 class UnlabelledVideos:
     """A `VideoDataset` of unlabelled videos: each sub-folder of images, and each video file, under a folder.
 
@@ -229,9 +235,9 @@ class UnlabelledVideos:
         self.cache = Path(cache) if cache is not None else self.root / ".frames"
         self._videos: dict[str, Path] = {}
         for path in sorted(self.root.iterdir()):
-            if path.name.startswith("."):
+            if is_hidden(path):
                 continue
-            if path.is_dir() and any(p.suffix.lower() in IMAGE_SUFFIXES for p in path.iterdir()):
+            if path.is_dir() and _images(path):
                 self._videos[safe_name(path.name)] = path
             elif path.is_file() and path.suffix.lower() in VIDEO_SUFFIXES:
                 self._videos[safe_name(path.stem)] = path
@@ -248,12 +254,16 @@ class UnlabelledVideos:
         if name not in self._videos:
             raise DatasetError(f"video folder {self.root} has no video {name!r}")
         path = self._videos[name]
-        if path.is_dir():
-            files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        else:
-            files = self._decode(name, path)
+        files = _images(path) if path.is_dir() else self._decode(name, path)
         first = read_bgr(files[0])
         return Video(name, [Frame(f) for f in files], first.shape[0], first.shape[1])
+
+    def fingerprint(self, name: str) -> str:
+        """`airobject_pyg.data.video.file_stamp` of the video's image files, or of its video file."""
+        if name not in self._videos:
+            raise DatasetError(f"video folder {self.root} has no video {name!r}")
+        path = self._videos[name]
+        return file_stamp(_images(path) if path.is_dir() else [path])
 
     def _decode(self, name: str, path: Path) -> list[Path]:
         folder = self.cache / name

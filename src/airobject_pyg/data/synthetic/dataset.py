@@ -285,3 +285,7 @@ class SyntheticDataset:
     def load(self, name: str) -> Video:
         """Reads one video and decodes its masks (see `YTVISDataset.load`)."""
         return self._reader.load(name)
+
+    def fingerprint(self, name: str) -> str:
+        """See `YTVISDataset.fingerprint`."""
+        return self._reader.fingerprint(name)
