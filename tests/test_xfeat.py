@@ -129,11 +129,12 @@ def test_cache_extraction_batches_frames_and_groups_them_by_mask(backend, tmp_pa
     assert json.loads((cache.backend_dir / "settings.json").read_text())["dim"] == 64
 
 
-def test_features_xfeat_trains_one_fast_dev_run_step(tmp_path, tiny_home):
-    overrides = ["experiment=ablation_tcn", "data=synthetic_tiny", "features=xfeat", "+trainer.fast_dev_run=true"]
+def test_features_xfeat_trains_one_step_per_stage(tmp_path, tiny_home):
+    one_step = ["stage1.max_epochs=1", "stage2.max_epochs=1", "+trainer.limit_train_batches=1"]
+    overrides = ["experiment=ablation_tcn", "data=synthetic_tiny", "features=xfeat", *one_step]
     cfg = compose_config("train", [*overrides, *SMALL_MODEL], tmp_path, tiny_home)
     results = train.main(cfg)
     assert {"airobject", "2d_baseline"} <= set(results)
-    checkpoint = torch.load(next((tmp_path / "checkpoints" / "stage2").glob("*.ckpt")), weights_only=False)
+    checkpoint = torch.load(tmp_path / "checkpoints" / "stage2" / "last.ckpt", weights_only=False)
     assert checkpoint["hyper_parameters"]["provenance"]["features"]["name"] == "xfeat"
     assert checkpoint["hyper_parameters"]["frame_model"]["encoder"]["d_p"] == 64

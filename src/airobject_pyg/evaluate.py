@@ -9,6 +9,7 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
+from .checks import check_evaluate_config
 from .pipeline import evaluate_and_write, load_checkpoint, make_datamodule, seed_and_log
 
 log = logging.getLogger(__name__)
@@ -16,6 +17,7 @@ log = logging.getLogger(__name__)
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
+    check_evaluate_config(cfg)
     seed_and_log(cfg)
     module, features, graph = load_checkpoint(cfg)
     module.to(torch.device(cfg.device))

@@ -9,10 +9,11 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-import torch
 from hydra.utils import get_class, instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
+from .checks import read_checkpoint
 from .data.datamodule import VideoObjectDataModule
 from .eval.plots import plot_pr_curves, write_results
 from .inference import local_matching
@@ -58,16 +59,15 @@ def make_datamodule(
 
 def _trainer(cfg: DictConfig, stage: str, max_epochs: int, has_val: bool, run_dir: Path) -> L.Trainer:
     callbacks = []
-    for name, cb in (cfg.get("callbacks") or {}).items():
+    for cb in (cfg.get("callbacks") or {}).values():
         if cb is None:
             continue
-        if name == "model_checkpoint":
+        extra = {}
+        if issubclass(get_class(cb._target_), ModelCheckpoint):  # each stage's checkpoints in their own folder
             extra = {"dirpath": str(run_dir / "checkpoints" / stage)}
-            if not has_val:
+            if not has_val and cb.get("monitor"):
                 extra |= {"monitor": None, "filename": "epoch{epoch:03d}"}
-            callbacks.append(instantiate(cb, **extra))
-        else:
-            callbacks.append(instantiate(cb))
+        callbacks.append(instantiate(cb, **extra))
     logger = instantiate(cfg.logger, version=stage) if cfg.get("logger") else False
     extra = {} if has_val else {"limit_val_batches": 0}
     return instantiate(cfg.trainer, max_epochs=max_epochs, callbacks=callbacks, logger=logger, **extra)
@@ -105,9 +105,10 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     pre = cfg.get("pretrain")
     if not pre:
         return None
-    if cfg.stage1.checkpoint:
-        log.info("stage 0 skipped: stage 1 comes from %s", cfg.stage1.checkpoint)
-        return None
+    for key in ("stage1.checkpoint", "stage1.resume"):
+        if OmegaConf.select(cfg, key):
+            log.info("stage 0 skipped: stage 1 comes from %s=%s", key, OmegaConf.select(cfg, key))
+            return None
     if not pre.get("data"):
         raise ValueError(
             f"pretrain has settings ({sorted(pre)}) but no data: choose one with pretrain=coco_davis or "
@@ -148,11 +149,18 @@ def fit_stage1(
 
 
 def fit_stage2(
-    cfg: DictConfig, datamodule: VideoObjectDataModule, stage1: FrameModule, run_dir: Path
+    cfg: DictConfig, datamodule: VideoObjectDataModule, stage1: FrameModule | None, run_dir: Path
 ) -> SequenceModule:
-    """Stage 2 over the frozen stage-1 model (a temporal encoder without parameters is only checkpointed)."""
+    """Stage 2 over the frozen stage-1 model (a temporal encoder without parameters is only checkpointed).
+
+    ``stage1`` is None when stage 2 resumes (``stage2.resume``): the checkpoint holds the frame model.
+    """
+    if stage1 is None and not cfg.stage2.resume:
+        raise ValueError("fit_stage2 needs the stage-1 model unless it resumes from stage2.resume")
+    resumed = read_checkpoint(cfg.stage2.resume, "stage2.resume") if stage1 is None else None
+    frame_model = stage1.hparams.frame_model if resumed is None else resumed["hyper_parameters"]["frame_model"]
     module = SequenceModule(
-        frame_model=stage1.hparams.frame_model,
+        frame_model=frame_model,
         temporal=resolved(cfg.model.temporal),
         name=cfg.model.name,
         frame_name=cfg.model.frame_name,
@@ -161,8 +169,11 @@ def fit_stage2(
         provenance=provenance(cfg),
         **resolved(cfg.stage2.module),
     )
-    module.load_frame_model(stage1.frame_model.state_dict())
-    if cfg.stage2.get("init_from_frame_head") and module.init_temporal_from_frame_head():
+    if resumed is not None:  # the weights now, so that everything before Trainer.fit's restore sees them
+        module.load_state_dict(resumed["state_dict"], strict=True)
+    else:
+        module.load_frame_model(stage1.frame_model.state_dict())
+    if stage1 is not None and cfg.stage2.get("init_from_frame_head") and module.init_temporal_from_frame_head():
         log.info("stage 2: the temporal encoder starts from the trained 2D head (a node-weighted 3D baseline)")
     datamodule.sample = "sequences"
     has_val = datamodule.has_split("val")
@@ -226,11 +237,7 @@ def load_checkpoint(cfg: DictConfig) -> tuple[L.LightningModule, dict, dict]:
     """The module of ``cfg.checkpoint`` (stage 2 if it has a temporal encoder, else stage 1) and the features
     and graph configs to evaluate it with: the checkpoint's own, or the user's after a compatibility check."""
     path = Path(cfg.checkpoint)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {path} does not exist")
-    hparams = torch.load(path, map_location="cpu", weights_only=False).get("hyper_parameters") or {}
-    if "frame_model" not in hparams:
-        raise ValueError(f"{path} is not an airobject_pyg checkpoint (no frame_model in its hyperparameters)")
+    hparams = read_checkpoint(path)["hyper_parameters"]
     cls = SequenceModule if "temporal" in hparams else FrameModule
     module = cls.load_from_checkpoint(path, map_location="cpu")
     made = hparams.get("provenance") or {}

@@ -176,7 +176,24 @@ class VideoObjectDataModule(L.LightningDataModule):
 
     def eval_dataloader(self, split: str, seq_len: int | None = None) -> DataLoader:
         """Query and reference items of a split (see `evaluation_items`), in a fixed order."""
-        items = evaluation_items(self.load_tracks(split), seq_len)
+        tracks = self.load_tracks(split)
+        items = evaluation_items(tracks, seq_len)
+        evaluated = sum(split_halves(tr.frames) is not None for tr in tracks)
+        log.info(
+            "%s/%s evaluation: %d of %d objects; %d skipped with fewer than 4 valid frames (2 per half)",
+            self.name,
+            split,
+            evaluated,
+            len(tracks),
+            len(tracks) - evaluated,
+        )
+        if not items:
+            longest = max(len(tr.frames) for tr in tracks)
+            raise ValueError(
+                f"data '{self.name}' split '{split}': nothing to evaluate. The protocol needs objects with at least 4 "
+                f"valid frames (2 per half), and none of its {len(tracks)} objects has them (the longest has "
+                f"{longest}; a frame is valid with at least {self.min_keypoints} keypoints inside the mask)"
+            )
         return DataLoader(items, batch_size=self.eval_batch_size, shuffle=False, collate_fn=collate)
 
     def val_dataloader(self) -> DataLoader:
