@@ -1,27 +1,37 @@
-"""The evaluation protocol against a plain numpy re-implementation (loops over videos, objects, thresholds)."""
+"""The evaluation path that produces every reported number (`evaluation_items` -> batches -> `Describer` ->
+`Descriptors.score`) against a plain numpy re-implementation of the protocol (loops over videos, objects,
+thresholds), and the protocol's pieces on known answers."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
+from torch import nn
+from torch.utils.data import DataLoader
+from torch_geometric.data import Data
+from torch_geometric.utils import scatter
 
 import airobject_pyg.eval.protocol as protocol_module
+from airobject_pyg.data.datamodule import evaluation_items
+from airobject_pyg.data.tracks import ObjectTrack
 from airobject_pyg.eval.metrics import PRMetric, pr_counts, pr_summary
 from airobject_pyg.eval.protocol import (
-    MIN_KEYPOINTS,
-    SEQ_LEN_ABLATION,
-    EvalItem,
-    EvalProtocol,
-    EvalTrack,
+    QUERY,
+    REFERENCE,
     chunk,
     descriptor_counts,
     evaluate_descriptors,
     evaluate_scores,
+    evaluation_positions,
+    pair_masks,
     score_counts,
     split_halves,
-    valid_frames,
 )
+from airobject_pyg.inference import FLOOR_NAME, Describer
+from airobject_pyg.nn.frame_models import FrameOutput
+from airobject_pyg.sequence import collate, total_frames
 
 DIM = 6
 
@@ -39,7 +49,8 @@ def make_dataset(seed: int):
         data[video] = {}
         for obj, length in enumerate(lengths, start=1):
             base = rng.normal(size=DIM)
-            data[video][obj] = base + 0.9 * rng.normal(size=(length, DIM))
+            frames = base + 0.9 * rng.normal(size=(length, DIM))
+            data[video][obj] = frames / np.linalg.norm(frames, axis=1, keepdims=True)  # unit, as descriptors are
     return data
 
 
@@ -93,57 +104,96 @@ def reference_protocol(data, seq_len, negatives, thresholds):
     return total, area, curve
 
 
-def tracks_of(data):
-    return [
-        EvalTrack(video, obj, list(range(len(frames))))
-        for video, objects in data.items()
-        for obj, frames in objects.items()
-    ]
+class MeanOfNodes(nn.Module):
+    """A stand-in frame model: a frame's descriptor is the unit mean of its nodes' rows (here one node per frame:
+    the frame's own descriptor)."""
+
+    def forward(self, batch) -> FrameOutput:
+        mean = scatter(batch.x, batch.frame, dim=0, dim_size=total_frames(batch), reduce="mean")
+        return FrameOutput(F.normalize(mean, dim=1), None)
 
 
-def describe_items(data, items):
-    rows = [torch.from_numpy(data[item.video][item.obj][list(item.frames)].mean(axis=0)) for item in items]
-    return torch.stack(rows)
+def tracks_of(data) -> list[ObjectTrack]:
+    """The data as the pipeline's object tracks: one single-node graph per valid frame, x = the frame's row."""
+    tracks = []
+    for v, objects in enumerate(data.values()):
+        for object_id, frames in objects.items():
+            graphs = [
+                Data(x=torch.from_numpy(row[None]).float(), pos=torch.zeros(1, 2), edge_index=torch.zeros(2, 0).long())
+                for row in frames
+            ]
+            tracks.append(ObjectTrack(v, str(v), len(tracks), object_id, list(range(len(frames))), graphs))
+    return tracks
+
+
+def pipeline_results(data, seq_len, negatives, batch_size: int = 7) -> dict:
+    """Every method's summary as `airobject_pyg.pipeline.evaluate` computes it, on the data's descriptors."""
+    loader = DataLoader(evaluation_items(tracks_of(data), seq_len), batch_size=batch_size, collate_fn=collate)
+    describer = Describer(MeanOfNodes(), "frames", mean_name=None, floor_name="floor")
+    return {name: d.score(negatives) for name, d in describer.run(loader).items()}
+
+
+def check_against_reference(summary: dict, data, seq_len, negatives) -> None:
+    thresholds = torch.arange(51, dtype=torch.float64) / 50
+    ref_counts, ref_area, ref_curve = reference_protocol(data, seq_len, negatives, thresholds.tolist())
+    assert summary["pr_auc"] == pytest.approx(ref_area, abs=1e-12)
+    assert summary["curve"]["precision"] == pytest.approx([p for p, _ in ref_curve])
+    assert summary["curve"]["recall"] == pytest.approx([r for _, r in ref_curve])
 
 
 @pytest.mark.parametrize("negatives", ["within_video", "cross_video"])
 @pytest.mark.parametrize("seq_len", [None, 1, 2, 4])
-def test_protocol_matches_numpy_reference(negatives, seq_len):
+def test_pipeline_evaluation_matches_numpy_reference(negatives, seq_len):
+    """Videos with one object, objects with fewer than 4 valid frames, a video with none, thresholds that match
+    nothing: the sequence items at ``seq_len`` (the floor's mean) and the single-frame method (every frame an
+    item) alike."""
+    data = make_dataset(seed=0)
+    results = pipeline_results(data, seq_len, negatives)
+    check_against_reference(results["floor"], data, seq_len, negatives)
+    check_against_reference(results["frames"], data, 1, negatives)
+    assert results["floor"]["curve"]["precision"][-1] == 1.0  # the top threshold matches nothing: 1 by rule
+
+
+def test_protocol_counts_match_numpy_reference():
     data = make_dataset(seed=0)
     thresholds = torch.arange(51, dtype=torch.float64) / 50
-    ref_counts, ref_area, ref_curve = reference_protocol(data, seq_len, negatives, thresholds.tolist())
+    for negatives in ("within_video", "cross_video"):
+        ref_counts, _, _ = reference_protocol(data, None, negatives, thresholds.tolist())
+        loader = DataLoader(evaluation_items(tracks_of(data)), batch_size=64, collate_fn=collate)
+        d = Describer(MeanOfNodes(), "frames", mean_name=None).run(loader)[FLOOR_NAME]
+        q, r = d.side == QUERY, d.side == REFERENCE
+        metric = PRMetric()
+        counts = descriptor_counts(d.desc[q], d.obj[q], d.video[q], d.desc[r], d.obj[r], d.video[r], negatives, metric)
+        assert counts.tp.tolist() == ref_counts["tp"] and counts.matches.tolist() == ref_counts["matches"]
+        assert int(counts.gt) == ref_counts["gt"] and metric.compute() == pr_summary(*counts)
 
-    protocol = EvalProtocol(negatives, seq_len)
-    queries, refs = protocol.items(tracks_of(data))
-    metric = PRMetric()
-    counts = protocol.score_descriptors(
-        queries, describe_items(data, queries), refs, describe_items(data, refs), metric
-    )
-    assert counts.tp.tolist() == ref_counts["tp"]
-    assert counts.matches.tolist() == ref_counts["matches"]
-    assert int(counts.gt) == ref_counts["gt"]
-    summary = metric.compute()
-    assert summary == pr_summary(*counts)
-    assert summary["pr_auc"] == pytest.approx(ref_area, abs=1e-12)
-    assert summary["curve"]["precision"] == pytest.approx([p for p, _ in ref_curve])
-    assert summary["curve"]["recall"] == pytest.approx([r for _, r in ref_curve])
-    # the top threshold matches nothing here: precision 1 by rule
-    assert counts.matches[-1] == 0 and summary["curve"]["precision"][-1] == 1.0
+
+def test_batch_size_does_not_change_the_numbers():
+    data = make_dataset(seed=1)
+    one = pipeline_results(data, 2, "cross_video", batch_size=1)
+    many = pipeline_results(data, 2, "cross_video", batch_size=1000)
+    assert {k: v["pr_auc"] for k, v in one.items()} == pytest.approx({k: v["pr_auc"] for k, v in many.items()})
 
 
 def test_items_skip_short_objects_and_split_odd_lengths():
     data = make_dataset(seed=0)
-    queries, refs = EvalProtocol(seq_len=None).items(tracks_of(data))
-    kept = {(i.video, i.obj) for i in queries}
-    expected = {(v, o) for v, objs in data.items() for o, f in objs.items() if len(f) >= 4}
-    assert kept == expected and {(i.video, i.obj) for i in refs} == expected
-    assert all(i.side == "query" for i in queries) and all(i.side == "reference" for i in refs)
-    q = next(i for i in queries if (i.video, i.obj) == ("a", 3))  # 5 frames: 2 query, 3 reference
-    r = next(i for i in refs if (i.video, i.obj) == ("a", 3))
-    assert q.frames == (0, 1) and r.frames == (2, 3, 4)
-    single = EvalProtocol(seq_len=1).items([EvalTrack("v", 0, ["f0", "f1", "f2", "f3", "f4"])])
-    assert [i.frames for i in single[0]] == [("f0",), ("f1",)]
-    assert [i.frames for i in single[1]] == [("f2",), ("f3",), ("f4",)]
+    tracks = tracks_of(data)
+    items = evaluation_items(tracks)
+    kept = {int(i.obj) for i in items}
+    assert kept == {tr.obj for tr in tracks if len(tr.frames) >= 4}
+    assert [int(i.side) for i in items[:2]] == [QUERY, REFERENCE]
+    assert evaluation_positions(5) == [(QUERY, [0, 1]), (REFERENCE, [2, 3, 4])]
+    assert evaluation_positions(5, 1) == [
+        (QUERY, [0]),
+        (QUERY, [1]),
+        (REFERENCE, [2]),
+        (REFERENCE, [3]),
+        (REFERENCE, [4]),
+    ]
+    assert evaluation_positions(3) == [] and evaluation_positions(0, 2) == []
+    five = next(tr for tr in tracks if len(tr.frames) == 5)
+    halves = [i for i in items if int(i.obj) == five.obj]
+    assert [int(i.num_frames) for i in halves] == [2, 3]
 
 
 def test_split_halves_and_chunk_known_answers():
@@ -151,7 +201,7 @@ def test_split_halves_and_chunk_known_answers():
     assert split_halves([0, 1, 2]) is None
     assert split_halves([0, 1, 2, 3]) == ([0, 1], [2, 3])
     assert split_halves([0, 1, 2, 3, 4]) == ([0, 1], [2, 3, 4])
-    assert split_halves(EvalTrack("v", 1, list(range(9)))) == ([0, 1, 2, 3], [4, 5, 6, 7, 8])
+    assert split_halves(range(9)) == ([0, 1, 2, 3], [4, 5, 6, 7, 8])
     assert chunk(list(range(7)), 3) == [[0, 1, 2], [3, 4, 5], [6]]
     assert chunk(list(range(7)), None) == [list(range(7))]
     assert chunk(list(range(3)), 16) == [[0, 1, 2]]
@@ -159,15 +209,6 @@ def test_split_halves_and_chunk_known_answers():
     for bad in (0, -1, 2.0, True):
         with pytest.raises(ValueError, match="seq_len"):
             chunk([1, 2], bad)
-    assert SEQ_LEN_ABLATION == (1, 2, 4, 8, 16, None)
-
-
-def test_valid_frames_filters_on_keypoint_counts():
-    assert MIN_KEYPOINTS == 3
-    assert valid_frames(["a", "b", "c", "d"], [3, 2, 0, 10]) == ["a", "d"]
-    assert valid_frames(["a", "b"], [1, 2], min_keypoints=2) == ["b"]
-    with pytest.raises(ValueError, match="one count per frame"):
-        valid_frames(["a", "b"], [3])
 
 
 def test_within_video_blocks_equal_the_masked_full_matrix():
@@ -198,45 +239,41 @@ def test_row_blocks_give_the_same_counts(monkeypatch):
         assert torch.equal(a.tp, b.tp) and torch.equal(a.matches, b.matches) and a.gt == b.gt
 
 
+def _descriptors(data, seq_len):
+    loader = DataLoader(evaluation_items(tracks_of(data), seq_len), batch_size=64, collate_fn=collate)
+    d = Describer(MeanOfNodes(), "frames", mean_name=None).run(loader)[FLOOR_NAME]
+    q, r = d.side == QUERY, d.side == REFERENCE
+    return (d.desc[q], d.obj[q], d.video[q]), (d.desc[r], d.obj[r], d.video[r])
+
+
 def test_pairwise_scores_equal_descriptor_scores_and_ignore_other_videos():
-    data = make_dataset(seed=3)
-    protocol = EvalProtocol("within_video", seq_len=1)
-    queries, refs = protocol.items(tracks_of(data))
-    qd, rd = describe_items(data, queries), describe_items(data, refs)
-    scores = torch.nn.functional.normalize(qd, dim=1) @ torch.nn.functional.normalize(rd, dim=1).T
-    pairs = protocol.pairs_to_score(queries, refs)
-    masked = torch.full_like(scores, float("nan"))
-    masked[pairs[0], pairs[1]] = scores[pairs[0], pairs[1]]
-    by_desc = protocol.score_descriptors(queries, qd, refs, rd)
-    by_pairs = protocol.score_pairs(queries, refs, masked)
+    (qd, qo, qv), (rd, ro, rv) = _descriptors(make_dataset(seed=3), 1)
+    scores = F.normalize(qd, dim=1) @ F.normalize(rd, dim=1).T
+    _, valid = pair_masks(qo, qv, ro, rv, "within_video")
+    masked = torch.where(valid, scores, torch.full_like(scores, float("nan")))
+    by_desc = descriptor_counts(qd, qo, qv, rd, ro, rv, "within_video")
+    by_pairs = score_counts(masked, qo, qv, ro, rv, "within_video")
     assert torch.equal(by_desc.tp, by_pairs.tp) and torch.equal(by_desc.matches, by_pairs.matches)
-    cross = EvalProtocol("cross_video", seq_len=1)
-    assert cross.pairs_to_score(queries, refs).shape == (2, len(queries) * len(refs))
     with pytest.raises(ValueError, match="NaN"):
-        cross.score_pairs(queries, refs, masked)
+        score_counts(masked, qo, qv, ro, rv, "cross_video")
 
 
 def test_metric_over_videos_equals_one_call():
-    data = make_dataset(seed=4)
-    protocol = EvalProtocol("within_video", seq_len=2)
-    queries, refs = protocol.items(tracks_of(data))
-    whole = protocol.score_descriptors(queries, describe_items(data, queries), refs, describe_items(data, refs))
+    (qd, qo, qv), (rd, ro, rv) = _descriptors(make_dataset(seed=4), 2)
+    whole = descriptor_counts(qd, qo, qv, rd, ro, rv, "within_video")
     metric = PRMetric()
-    for video in data:
-        q = [i for i in queries if i.video == video]
-        r = [i for i in refs if i.video == video]
-        if q:
-            protocol.score_descriptors(q, describe_items(data, q), r, describe_items(data, r), metric)
+    for video in qv.unique():
+        q, r = qv == video, rv == video
+        descriptor_counts(qd[q], qo[q], qv[q], rd[r], ro[r], rv[r], "within_video", metric)
     assert torch.equal(metric.tp, whole.tp) and torch.equal(metric.matches, whole.matches)
     assert int(metric.gt) == int(whole.gt)
 
 
 def test_video_with_one_object_has_only_positives():
     frames = np.random.default_rng(5).normal(size=(6, DIM))
-    data = {"solo": {3: frames}}
-    protocol = EvalProtocol("within_video", seq_len=1)
-    queries, refs = protocol.items(tracks_of(data))
-    counts = protocol.score_descriptors(queries, describe_items(data, queries), refs, describe_items(data, refs))
+    data = {"solo": {3: frames / np.linalg.norm(frames, axis=1, keepdims=True)}}
+    (qd, qo, qv), (rd, ro, rv) = _descriptors(data, 1)
+    counts = descriptor_counts(qd, qo, qv, rd, ro, rv, "within_video")
     assert int(counts.gt) == 9 and torch.equal(counts.tp, counts.matches)
     assert pr_summary(*counts)["curve"]["precision"] == [1.0] * 51
 
@@ -248,14 +285,14 @@ def test_empty_sets_give_zero_counts():
         empty, labels, labels, torch.randn(3, 4), torch.arange(3), torch.zeros(3, dtype=torch.long)
     )
     assert counts.tp.shape == (51,) and counts.matches.sum() == 0 and int(counts.gt) == 0
-    assert EvalProtocol().items([EvalTrack("v", 1, [0, 1, 2])]) == ([], [])
+    assert evaluation_items(tracks_of({"v": {1: np.eye(3, DIM)}})) == []
 
 
 def test_bad_inputs_are_named():
     q = torch.randn(3, 4)
     lab = torch.arange(3)
     with pytest.raises(ValueError, match="negatives"):
-        EvalProtocol("other_video")
+        descriptor_counts(q, lab, lab, q, lab, lab, "other_video")
     with pytest.raises(ValueError, match="query_desc and ref_desc must have the same dimension"):
         descriptor_counts(q, lab, lab, torch.randn(3, 5), lab, lab)
     with pytest.raises(ValueError, match="ref_obj must be a 1-D tensor of 3 labels"):
@@ -266,14 +303,6 @@ def test_bad_inputs_are_named():
         descriptor_counts(torch.full((3, 4), float("nan")), lab, lab, q, lab, lab)
     with pytest.raises(ValueError, match=r"scores must be a float tensor \[Q, R\]"):
         score_counts(torch.rand(3), lab, lab, lab, lab)
-    protocol = EvalProtocol()
-    items = [EvalItem("v", 1, "query", (0,))]
-    with pytest.raises(ValueError, match=r"query_desc must be \[1, D\]"):
-        protocol.score_descriptors(items, torch.randn(2, 4), items, torch.randn(1, 4))
-    with pytest.raises(ValueError, match=r"scores must have shape \(1, 1\)"):
-        protocol.score_pairs(items, items, torch.rand(2, 2))
-    with pytest.raises(ValueError, match="more than one track"):
-        protocol.items([EvalTrack("v", 1, [0, 1, 2, 3]), EvalTrack("v", 1, [4, 5, 6, 7])])
 
 
 def test_evaluate_functions_summarise_and_feed_the_metric():

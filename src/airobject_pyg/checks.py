@@ -15,7 +15,8 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-NEGATIVES = ("within_video", "cross_video")
+from .eval.protocol import NEGATIVES
+
 FRAME, SEQUENCE = "stage 1 (frame model)", "stage 2 (temporal encoder)"
 
 

@@ -11,7 +11,7 @@ from torch import Tensor, nn
 from torch_geometric.data import Batch
 from torch_geometric.utils import scatter
 
-from .eval.protocol import evaluate_descriptors, evaluate_scores
+from .eval.protocol import QUERY, REFERENCE, evaluate_descriptors, evaluate_scores
 from .nn.baselines import local_matching_scores
 from .nn.encoder import inference_autocast
 from .nn.temporal import MeanOfFrames
@@ -26,7 +26,7 @@ class Descriptors:
         desc: ``[M, D]`` unit descriptors.
         obj: ``[M]`` object labels.
         video: ``[M]`` video labels.
-        side: ``[M]`` 0 = query, 1 = reference.
+        side: ``[M]`` `QUERY` or `REFERENCE` (`airobject_pyg.eval.protocol`).
     """
 
     desc: Tensor
@@ -40,7 +40,7 @@ class Descriptors:
 
     def score(self, negatives: str = "within_video") -> dict:
         """The protocol's summary (PR-AUC, best-F1 point, curve) of query against reference items."""
-        q, r = self.side == 0, self.side == 1
+        q, r = self.side == QUERY, self.side == REFERENCE
         return evaluate_descriptors(
             self.desc[q], self.obj[q], self.video[q], self.desc[r], self.obj[r], self.video[r], negatives=negatives
         )
@@ -152,7 +152,7 @@ def local_matching(loader: Iterable[Batch], negatives: str = "within_video") -> 
         for store, labels in zip((obj, video, side), frame_labels(batch)):
             store.append(labels)
     obj, video, side = torch.cat(obj), torch.cat(video), torch.cat(side)
-    q, r = (side == 0).nonzero().flatten(), (side == 1).nonzero().flatten()
+    q, r = (side == QUERY).nonzero().flatten(), (side == REFERENCE).nonzero().flatten()
     scores = torch.full((len(q), len(r)), float("nan"))
     groups = [None] if negatives == "cross_video" else video.unique().tolist()
     for v in groups:

@@ -10,7 +10,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader
 
-from ..eval.protocol import chunk, split_halves
+from ..eval.protocol import evaluation_positions
 from ..features.cache import FeatureCache
 from ..sequence import ObjectSequence, collate
 from .tracks import (
@@ -26,26 +26,19 @@ from .video import VideoDataset
 
 log = logging.getLogger(__name__)
 
-QUERY, REFERENCE = 0, 1
-
 
 def evaluation_items(tracks: list[ObjectTrack], seq_len: int | None = None) -> list[ObjectSequence]:
-    """The paper's evaluation view (DESIGN.md 3) over every valid frame of each object.
-
-    Per object, the first half of its valid frames is the query and the second half the reference (objects with
-    fewer than 2 frames in a half are skipped); each half is cut into chunks of ``seq_len`` frames (``None``: the
-    whole half). Each item carries ``side`` (0 query, 1 reference) besides ``obj`` and ``video``.
+    """The paper's evaluation view over every valid frame of each object: the sequences of
+    `airobject_pyg.eval.protocol.evaluation_positions` (query half, then reference half, in chunks of ``seq_len``
+    frames; objects with fewer than 4 valid frames give none). Each item carries ``side``
+    (`airobject_pyg.eval.protocol.QUERY` or ``REFERENCE``) besides ``obj`` and ``video``.
     """
     items = []
     for tr in tracks:
-        halves = split_halves(list(range(len(tr.frames))))
-        if halves is None:
-            continue
-        for side, positions in zip((QUERY, REFERENCE), halves):
-            for part in chunk(positions, seq_len):
-                seq = tr.sequence(part)
-                seq.side = torch.tensor([side])
-                items.append(seq)
+        for side, positions in evaluation_positions(len(tr.frames), seq_len):
+            seq = tr.sequence(positions)
+            seq.side = torch.tensor([side])
+            items.append(seq)
     return items
 
 
@@ -174,11 +167,15 @@ class VideoObjectDataModule(L.LightningDataModule):
         )
         return DataLoader(ds, batch_sampler=sampler, collate_fn=collate, num_workers=self.num_workers)
 
-    def eval_dataloader(self, split: str, seq_len: int | None = None) -> DataLoader:
-        """Query and reference items of a split (see `evaluation_items`), in a fixed order."""
+    def eval_dataloader(self, split: str, seq_len: int | None = None, shard: bool = False) -> DataLoader:
+        """Query and reference items of a split (see `evaluation_items`), in a fixed order.
+
+        With ``shard`` and a ``torch.distributed`` process group, each process takes every world-size-th item
+        from its rank on (disjoint shares, no padding): validation's `ProtocolMetric` gathers them back whole.
+        """
         tracks = self.load_tracks(split)
         items = evaluation_items(tracks, seq_len)
-        evaluated = sum(split_halves(tr.frames) is not None for tr in tracks)
+        evaluated = sum(bool(evaluation_positions(len(tr.frames))) for tr in tracks)
         log.info(
             "%s/%s evaluation: %d of %d objects; %d skipped with fewer than 4 valid frames (2 per half)",
             self.name,
@@ -194,10 +191,13 @@ class VideoObjectDataModule(L.LightningDataModule):
                 f"valid frames (2 per half), and none of its {len(tracks)} objects has them (the longest has "
                 f"{longest}; a frame is valid with at least {self.min_keypoints} keypoints inside the mask)"
             )
+        dist = torch.distributed
+        if shard and dist.is_available() and dist.is_initialized():
+            items = items[dist.get_rank() :: dist.get_world_size()]
         return DataLoader(items, batch_size=self.eval_batch_size, shuffle=False, collate_fn=collate)
 
     def val_dataloader(self) -> DataLoader:
-        return self.eval_dataloader("val", self.eval_seq_len)
+        return self.eval_dataloader("val", self.eval_seq_len, shard=True)
 
     def test_dataloader(self) -> DataLoader:
         return self.eval_dataloader("test", self.eval_seq_len)

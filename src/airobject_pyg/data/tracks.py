@@ -202,6 +202,18 @@ class VideoBatchSampler(Sampler[list[int]]):
         seed: Seed of the order; epoch ``e`` uses ``seed + e``.
         min_batch_size: See above.
         videos_per_batch: Videos whose chunks make one batch.
+        num_replicas: Processes sharing each epoch (data parallelism); default: the ``torch.distributed`` world
+            size when a process group is initialised, else 1.
+        rank: This process's share; default: the ``torch.distributed`` rank, else 0.
+
+    Data parallelism: every process builds the same epoch's batches (same seed and epoch) and takes every
+    ``num_replicas``-th of them from ``rank`` on, so the processes see disjoint batches, the same number each (the
+    last ``len % num_replicas`` batches of an epoch are left out; DDP needs equal step counts).
+
+    The epoch: Lightning calls ``set_epoch`` at the start of every epoch, with the number of finished epochs,
+    also when a run resumes from a checkpoint, so a resumed run continues the batch order. (Lightning looks for
+    ``set_epoch`` on ``batch_sampler.sampler``, hence ``self.sampler = self``.) Used outside Lightning, each
+    ``iter()`` moves on to the next epoch.
     """
 
     def __init__(
@@ -212,6 +224,8 @@ class VideoBatchSampler(Sampler[list[int]]):
         seed: int = 0,
         min_batch_size: int = 2,
         videos_per_batch: int = 1,
+        num_replicas: int | None = None,
+        rank: int | None = None,
     ):
         if batch_size < 2:
             raise ValueError(f"batch_size must be >= 2 for the matching loss to have pairs, got {batch_size}")
@@ -225,7 +239,34 @@ class VideoBatchSampler(Sampler[list[int]]):
         self.seed = seed
         self.min_batch_size = min_batch_size
         self.videos_per_batch = videos_per_batch
+        self._num_replicas, self._rank = num_replicas, rank
+        if num_replicas is not None and not 0 <= (rank or 0) < num_replicas:
+            raise ValueError(f"rank must be in [0, num_replicas={num_replicas}), got {rank}")
         self.epoch = 0
+        self.sampler = self  # where Lightning's fit loop calls set_epoch
+
+    @property
+    def num_replicas(self) -> int:
+        if self._num_replicas is not None:
+            return self._num_replicas
+        dist = torch.distributed
+        return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
+
+    @property
+    def rank(self) -> int:
+        if self._rank is not None:
+            return self._rank
+        dist = torch.distributed
+        return dist.get_rank() if dist.is_available() and dist.is_initialized() else 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Make the next ``iter()`` give epoch ``epoch``'s batches."""
+        self.epoch = int(epoch)
+
+    def _share(self) -> list[list[int]]:
+        batches = self._batches()
+        n = self.num_replicas
+        return batches[self.rank : len(batches) - len(batches) % n : n]
 
     def _batches(self) -> list[list[int]]:
         rng = random.Random(self.seed + self.epoch)
@@ -252,9 +293,11 @@ class VideoBatchSampler(Sampler[list[int]]):
         return batches
 
     def __iter__(self) -> Iterator[list[int]]:
-        batches = self._batches()
+        # A generator: the epoch's batches are drawn at the first next(), not at iter(). Lightning makes the first
+        # epoch's iterator before it calls set_epoch, which on a resume names a later epoch.
+        batches = self._share()
         self.epoch += 1
-        return iter(batches)
+        yield from batches
 
     def __len__(self) -> int:
-        return len(self._batches())
+        return len(self._share())

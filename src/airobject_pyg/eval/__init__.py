@@ -3,33 +3,27 @@
 from airobject_pyg.eval.metrics import DECIMALS, THRESHOLDS, PRCounts, PRMetric, pr_counts, pr_summary
 from airobject_pyg.eval.plots import plot_pr_curves, plot_pr_panels
 from airobject_pyg.eval.protocol import (
-    MIN_KEYPOINTS,
     NEGATIVES,
-    SEQ_LEN_ABLATION,
-    EvalItem,
-    EvalProtocol,
-    EvalTrack,
+    QUERY,
+    REFERENCE,
     chunk,
     descriptor_counts,
     evaluate_descriptors,
     evaluate_scores,
+    evaluation_positions,
     pair_masks,
     score_counts,
     split_halves,
-    valid_frames,
 )
 from airobject_pyg.eval.results import META_KEY, ResultsError, read_results, write_results
 
 __all__ = [
     "DECIMALS",
     "META_KEY",
-    "MIN_KEYPOINTS",
     "NEGATIVES",
-    "SEQ_LEN_ABLATION",
+    "QUERY",
+    "REFERENCE",
     "THRESHOLDS",
-    "EvalItem",
-    "EvalProtocol",
-    "EvalTrack",
     "PRCounts",
     "PRMetric",
     "ResultsError",
@@ -37,6 +31,7 @@ __all__ = [
     "descriptor_counts",
     "evaluate_descriptors",
     "evaluate_scores",
+    "evaluation_positions",
     "pair_masks",
     "plot_pr_curves",
     "plot_pr_panels",
@@ -45,6 +40,5 @@ __all__ = [
     "read_results",
     "score_counts",
     "split_halves",
-    "valid_frames",
     "write_results",
 ]

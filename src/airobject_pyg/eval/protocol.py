@@ -1,6 +1,6 @@
 """The evaluation protocol of the paper (section 4.3) as the authors' code computes it (DESIGN.md section 3).
 
-Per video, per object, the object's valid frames (at least `MIN_KEYPOINTS` keypoints inside its mask) in time
+Per video, per object, the object's valid frames (enough keypoints inside its mask, see below) in time
 order; ``split = n // 2``; objects with ``split < 2`` are skipped; the first ``split`` frames are the query, the
 remaining ``n - split`` the reference (so with an odd ``n`` the reference has one frame more, as in the authors'
 ``range(split)`` / ``range(split, n)``). Each half gives one descriptor (sequence methods), one per chunk of
@@ -11,85 +11,34 @@ the negatives are the other objects of the same video (the paper) or of the whol
 Difference from the authors: they built the evaluation set from 4-frame windows of each video, which drops a
 video's trailing frames; this protocol uses every frame it is given, i.e. all frames of the video.
 
-The functions here are model-agnostic: tracks of frames in, items out; descriptors (or pairwise scores) and their
-labels in, `PRCounts` out (`descriptor_counts`, `score_counts`, optionally into a `PRMetric`) or straight to the
-`pr_summary` (`evaluate_descriptors`, `evaluate_scores`).
+The functions here are model-agnostic: an object's number of valid frames in, its items' sides and frame positions
+out (`evaluation_positions`, which `airobject_pyg.data.datamodule.evaluation_items` uses); descriptors (or pairwise
+scores) and their labels in, `PRCounts` out (`descriptor_counts`, `score_counts`, optionally into a `PRMetric`) or
+straight to the `pr_summary` (`evaluate_descriptors`, `evaluate_scores`). A frame is valid with at least
+`airobject_pyg.data.tracks.MIN_KEYPOINTS` keypoints inside the object's mask.
 """
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
 from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+from torchmetrics import Metric
+from torchmetrics.utilities import dim_zero_cat
 
 from airobject_pyg.eval.metrics import DECIMALS, THRESHOLDS, PRCounts, PRMetric, pr_counts, pr_summary
 
-#: A frame takes part when at least this many keypoints fall inside the object's mask.
-MIN_KEYPOINTS: int = 3
-
-#: The sequence lengths of the paper's Table 3 (None: one descriptor for the whole half).
-SEQ_LEN_ABLATION: tuple[int | None, ...] = (1, 2, 4, 8, 16, None)
+#: The two sides of the protocol, as the ``side`` label of an evaluation item.
+QUERY, REFERENCE = 0, 1
 
 Negatives = Literal["within_video", "cross_video"]
 NEGATIVES: tuple[str, ...] = ("within_video", "cross_video")
 
 #: Score-matrix elements computed at once; rows are processed in blocks of ``_BLOCK_ELEMENTS // R``.
 _BLOCK_ELEMENTS: int = 1 << 22
-
-
-@dataclass(frozen=True)
-class EvalTrack:
-    """One object of one video with its valid frames.
-
-    Attributes:
-        video: Video id (name or number).
-        obj: Object id, unique within its video (positives are the same ``(video, obj)``).
-        frames: The object's valid frames in time order (frame indices, `Frame` objects, graphs: anything the
-            caller later turns into descriptors).
-    """
-
-    video: Hashable
-    obj: Hashable
-    frames: Sequence[Any]
-
-
-@dataclass(frozen=True)
-class EvalItem:
-    """One descriptor to compute: a chunk of one half of one object's frames.
-
-    Attributes:
-        video: Video id of the object.
-        obj: Object id of the object.
-        side: ``"query"`` (first half) or ``"reference"`` (second half).
-        frames: The frames of this item, in time order.
-    """
-
-    video: Hashable
-    obj: Hashable
-    side: Literal["query", "reference"]
-    frames: tuple[Any, ...]
-
-
-def valid_frames(frames: Sequence[Any], keypoint_counts: Sequence[int], min_keypoints: int = MIN_KEYPOINTS) -> list:
-    """The frames with at least ``min_keypoints`` keypoints inside the object's mask, order kept.
-
-    Args:
-        frames: An object's frames in time order.
-        keypoint_counts: Number of keypoints inside the mask in each frame, same length as ``frames``.
-        min_keypoints: Smallest count that makes a frame valid.
-
-    Returns:
-        The valid frames.
-    """
-    if len(frames) != len(keypoint_counts):
-        raise ValueError(
-            f"keypoint_counts must have one count per frame: got {len(keypoint_counts)} counts for {len(frames)} frames"
-        )
-    return [frame for frame, count in zip(frames, keypoint_counts) if int(count) >= min_keypoints]
 
 
 def split_halves(frames: Sequence[Any]) -> tuple[list, list] | None:
@@ -99,13 +48,11 @@ def split_halves(frames: Sequence[Any]) -> tuple[list, list] | None:
     ``frames[split:]`` (the longer half when ``n`` is odd).
 
     Args:
-        frames: The object's valid frames in time order (or an `EvalTrack`, whose frames are used).
+        frames: The object's valid frames in time order.
 
     Returns:
         ``(query_frames, reference_frames)`` or None.
     """
-    if isinstance(frames, EvalTrack):
-        frames = frames.frames
     frames = list(frames)
     split = len(frames) // 2
     if split < 2:
@@ -137,7 +84,21 @@ def chunk(frames: Sequence[Any], seq_len: int | None) -> list[list]:
     return [frames[start : start + seq_len] for start in range(0, len(frames), seq_len)]
 
 
-def _check_negatives(negatives: str) -> None:
+def evaluation_positions(num_frames: int, seq_len: int | None = None) -> list[tuple[int, list[int]]]:
+    """The evaluation items of one object with ``num_frames`` valid frames: ``(side, positions)`` per item.
+
+    The query half then the reference half (`split_halves`), each cut into chunks of ``seq_len`` (`chunk`); empty
+    for an object with fewer than 4 valid frames. This is what `airobject_pyg.data.datamodule.evaluation_items`
+    turns into the graphs that every reported number is computed from.
+    """
+    halves = split_halves(range(num_frames))
+    if halves is None:
+        return []
+    return [(side, part) for side, half in zip((QUERY, REFERENCE), halves) for part in chunk(half, seq_len)]
+
+
+def check_negatives(negatives: str) -> None:
+    """Raise a `ValueError` unless ``negatives`` is one of `NEGATIVES`."""
     if negatives not in NEGATIVES:
         raise ValueError(f"negatives must be one of {NEGATIVES}, got {negatives!r}")
 
@@ -165,7 +126,7 @@ def pair_masks(
     Returns:
         ``(positive [Q, R], valid [Q, R] or None for all pairs)``, bool; positive is same object and same video.
     """
-    _check_negatives(negatives)
+    check_negatives(negatives)
     same_video = query_video[:, None] == ref_video[None, :]
     positive = (query_obj[:, None] == ref_obj[None, :]) & same_video
     return positive, (same_video if negatives == "within_video" else None)
@@ -229,7 +190,7 @@ def descriptor_counts(
     Returns:
         `PRCounts` summed over all blocks.
     """
-    _check_negatives(negatives)
+    check_negatives(negatives)
     _check_desc("query_desc", query_desc)
     _check_desc("ref_desc", ref_desc)
     # Unit vectors in at least float32, both sides in one dtype on the queries' device.
@@ -312,7 +273,7 @@ def score_counts(
     Returns:
         `PRCounts` of the pairs that take part.
     """
-    _check_negatives(negatives)
+    check_negatives(negatives)
     if not isinstance(scores, Tensor) or scores.dim() != 2 or not scores.is_floating_point():
         shape = tuple(scores.shape) if isinstance(scores, Tensor) else type(scores).__name__
         raise ValueError(f"scores must be a float tensor [Q, R], got {shape}")
@@ -329,156 +290,6 @@ def score_counts(
     if metric is not None:
         metric.update(counts)
     return counts
-
-
-class EvalProtocol:
-    """The protocol for one setting: which negatives, and how many frames one descriptor sees.
-
-    Typical use::
-
-        protocol = EvalProtocol("within_video", seq_len=None)
-        queries, refs = protocol.items(tracks)
-        counts = protocol.score_descriptors(queries, describe(queries), refs, describe(refs), metric)
-
-    where ``describe`` turns each item's frames into one descriptor ``[D]`` (rows in item order).
-
-    Args:
-        negatives: ``"within_video"`` (the paper: the other objects of the same video) or ``"cross_video"``
-            (every other object of the set).
-        seq_len: Frames per descriptor: None for one descriptor per half (sequence methods), 1 for single-frame
-            methods (one descriptor per frame, every query-frame x reference-frame pair of an object is a
-            ground-truth pair), ``k`` for chunks of ``k`` consecutive frames (the ablation, `SEQ_LEN_ABLATION`).
-        thresholds: Strictly increasing thresholds ``[T]``.
-        decimals: Rounding of the scores before comparison (see `pr_counts`).
-    """
-
-    def __init__(
-        self,
-        negatives: Negatives = "within_video",
-        seq_len: int | None = None,
-        thresholds: Tensor = THRESHOLDS,
-        decimals: int | None = DECIMALS,
-    ) -> None:
-        _check_negatives(negatives)
-        _check_seq_len(seq_len)
-        self.negatives = negatives
-        self.seq_len = seq_len
-        self.thresholds = thresholds
-        self.decimals = decimals
-
-    def __repr__(self) -> str:
-        return f"EvalProtocol(negatives={self.negatives!r}, seq_len={self.seq_len!r})"
-
-    def items(self, tracks: Iterable[EvalTrack]) -> tuple[list[EvalItem], list[EvalItem]]:
-        """The query and reference items of all tracks (objects with fewer than 4 valid frames are skipped).
-
-        Args:
-            tracks: One `EvalTrack` per object of each video, frames already filtered for validity.
-
-        Returns:
-            ``(query_items, reference_items)``, track by track, chunks in time order.
-        """
-        queries: list[EvalItem] = []
-        refs: list[EvalItem] = []
-        seen: set = set()
-        for track in tracks:
-            if not isinstance(track, EvalTrack):
-                raise ValueError(f"tracks must hold EvalTrack, got {type(track).__name__}")
-            key = (track.video, track.obj)
-            if key in seen:
-                raise ValueError(f"object {track.obj!r} of video {track.video!r} appears in more than one track")
-            seen.add(key)
-            halves = split_halves(track.frames)
-            if halves is None:
-                continue
-            for side, frames, out in (("query", halves[0], queries), ("reference", halves[1], refs)):
-                out.extend(EvalItem(track.video, track.obj, side, tuple(part)) for part in chunk(frames, self.seq_len))
-        return queries, refs
-
-    @staticmethod
-    def labels(query_items: Sequence[EvalItem], ref_items: Sequence[EvalItem]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Integer labels of the items: ``(query_obj, query_video, ref_obj, ref_video)``, each ``[N]`` int64.
-
-        Video ids and ``(video, obj)`` pairs are numbered in order of first appearance over both lists, so the
-        labels of the two sides agree and objects need only be unique within their video.
-        """
-        videos: dict = {}
-        objects: dict = {}
-        out = []
-        for items in (query_items, ref_items):
-            obj = [objects.setdefault((item.video, item.obj), len(objects)) for item in items]
-            video = [videos.setdefault(item.video, len(videos)) for item in items]
-            out += [torch.tensor(obj, dtype=torch.long), torch.tensor(video, dtype=torch.long)]
-        return out[0], out[1], out[2], out[3]
-
-    def score_descriptors(
-        self,
-        query_items: Sequence[EvalItem],
-        query_desc: Tensor,
-        ref_items: Sequence[EvalItem],
-        ref_desc: Tensor,
-        metric: PRMetric | None = None,
-    ) -> PRCounts:
-        """`descriptor_counts` with the items' labels; descriptor rows follow the items' order.
-
-        Shapes:
-            query_desc: ``[len(query_items), D]``; ref_desc: ``[len(ref_items), D]``.
-        """
-        if not isinstance(query_desc, Tensor) or query_desc.dim() != 2 or query_desc.shape[0] != len(query_items):
-            raise ValueError(
-                f"query_desc must be [{len(query_items)}, D] (one row per query item), got "
-                f"{tuple(getattr(query_desc, 'shape', ()))}"
-            )
-        if not isinstance(ref_desc, Tensor) or ref_desc.dim() != 2 or ref_desc.shape[0] != len(ref_items):
-            raise ValueError(
-                f"ref_desc must be [{len(ref_items)}, D] (one row per reference item), got "
-                f"{tuple(getattr(ref_desc, 'shape', ()))}"
-            )
-        query_obj, query_video, ref_obj, ref_video = self.labels(query_items, ref_items)
-        return descriptor_counts(
-            query_desc,
-            query_obj,
-            query_video,
-            ref_desc,
-            ref_obj,
-            ref_video,
-            self.negatives,
-            metric,
-            self.thresholds,
-            self.decimals,
-        )
-
-    def score_pairs(
-        self,
-        query_items: Sequence[EvalItem],
-        ref_items: Sequence[EvalItem],
-        scores: Tensor,
-        metric: PRMetric | None = None,
-    ) -> PRCounts:
-        """`score_counts` with the items' labels; ``scores[i, j]`` scores query item i against reference item j.
-
-        Shapes:
-            scores: ``[len(query_items), len(ref_items)]``.
-        """
-        expected = (len(query_items), len(ref_items))
-        if not isinstance(scores, Tensor) or tuple(scores.shape) != expected:
-            raise ValueError(f"scores must have shape {expected}, got {tuple(getattr(scores, 'shape', ()))}")
-        query_obj, query_video, ref_obj, ref_video = self.labels(query_items, ref_items)
-        return score_counts(
-            scores, query_obj, query_video, ref_obj, ref_video, self.negatives, metric, self.thresholds, self.decimals
-        )
-
-    def pairs_to_score(self, query_items: Sequence[EvalItem], ref_items: Sequence[EvalItem]) -> Tensor:
-        """The ``(query, reference)`` index pairs that take part ``[2, P]`` (for methods that score pairs).
-
-        Within-video these are the pairs of the same video; the other entries of the matrix given to `score_pairs`
-        are not read.
-        """
-        query_obj, query_video, ref_obj, ref_video = self.labels(query_items, ref_items)
-        _, valid = pair_masks(query_obj, query_video, ref_obj, ref_video, self.negatives)
-        if valid is None:
-            valid = torch.ones(len(query_items), len(ref_items), dtype=torch.bool)
-        return valid.nonzero().T
 
 
 def evaluate_descriptors(
@@ -520,3 +331,43 @@ def evaluate_scores(
     """
     counts = score_counts(scores, query_obj, query_video, ref_obj, ref_video, negatives, metric, thresholds, decimals)
     return pr_summary(*counts, thresholds=thresholds)
+
+
+class ProtocolMetric(Metric):
+    """The protocol's PR summary of evaluation items' descriptors, gathered over updates and processes.
+
+    Every query is scored against every reference, and the two of a pair may come from different batches or
+    processes, so the states are the descriptors and labels themselves (concatenated across processes by
+    torchmetrics), and ``compute`` scores them all at once with `evaluate_descriptors`: ``val/pr_auc`` is then the
+    same number on 1 process and on N, provided the processes evaluate disjoint shares of the items (the
+    DataModule's validation loader splits them by rank).
+
+    Args:
+        negatives: ``"within_video"`` or ``"cross_video"``.
+        **kwargs: Passed to `torchmetrics.Metric`.
+    """
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+
+    def __init__(self, negatives: Negatives = "within_video", **kwargs) -> None:
+        super().__init__(**kwargs)
+        check_negatives(negatives)
+        self.negatives = negatives
+        for name in ("desc", "obj", "video", "side"):
+            self.add_state(name, default=[], dist_reduce_fx="cat")
+
+    def update(self, desc: Tensor, obj: Tensor, video: Tensor, side: Tensor) -> None:
+        """Add items: descriptors ``[M, D]``, object, video and side (`QUERY` / `REFERENCE`) labels ``[M]``."""
+        self.desc.append(desc.detach().float())
+        for name, labels in (("obj", obj), ("video", video), ("side", side)):
+            getattr(self, name).append(labels.detach().long().reshape(-1))
+
+    def compute(self) -> dict:
+        """`evaluate_descriptors` of the query against the reference items seen."""
+        if isinstance(self.desc, list) and not self.desc:  # after a process sync the states are tensors
+            raise ValueError("ProtocolMetric.compute: no items were given (an empty validation set?)")
+        desc, obj, video, side = (dim_zero_cat(getattr(self, k)) for k in ("desc", "obj", "video", "side"))
+        q, r = side == QUERY, side == REFERENCE
+        return evaluate_descriptors(desc[q], obj[q], video[q], desc[r], obj[r], video[r], self.negatives)

@@ -491,18 +491,25 @@ class FeatureCache:
         with contextlib.suppress(FileNotFoundError):
             self._partial_path(video.name).unlink()
 
-    def extract(self, dataset: VideoDataset, progress: bool = True) -> ExtractStats:
-        """Extract every video of a dataset that is not cached yet.
+    def extract(
+        self, dataset: VideoDataset, progress: bool = True, shard: int = 0, num_shards: int = 1
+    ) -> ExtractStats:
+        """Extract every video of a dataset that is not cached (and current) yet.
 
         Args:
             dataset: The videos (any `VideoDataset`).
             progress: Show progress bars (over videos, and over the frames of the current video).
+            shard: With ``num_shards``: extract only every ``num_shards``-th video from the ``shard``-th on, so
+                that the jobs of a cluster array (or the processes of one run) fill one cache with disjoint work.
+            num_shards: How many shares the videos are split into.
 
         Returns:
             What was done (`ExtractStats`).
         """
+        if not 0 <= shard < num_shards:
+            raise ValueError(f"shard must be in [0, num_shards={num_shards}), got {shard}")
         self._write_settings()
-        names = dataset.names()
+        names = dataset.names()[shard::num_shards]
         stats = ExtractStats(videos=len(names))
         bar = tqdm(
             total=len(names), desc=f"{self.backend.name} {self.dataset_name}", unit="video", disable=not progress
@@ -564,7 +571,7 @@ def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractS
         cfg: A config with ``features.backend`` and ``features.dim`` (a ``conf/features`` choice), ``data.name`` and
             ``data.splits.<split>`` (instantiable `VideoDataset` s), ``paths.cache_dir`` and ``splits`` (the splits
             to extract; those that ``data`` lacks or sets to null are skipped), optionally ``bad_frames``
-            (`FeatureCache`).
+            (`FeatureCache`) and ``shard`` / ``num_shards`` (`extract_share`).
         progress: Show progress bars.
 
     Returns:
@@ -573,6 +580,7 @@ def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractS
     Raises:
         ValueError: ``features.dim`` differs from the backend's descriptor dimension.
     """
+    shard, num_shards = extract_share(cfg.get("shard"), cfg.get("num_shards"))
     backend = instantiate(cfg.features.backend)
     if int(cfg.features.dim) != backend.dim:
         raise ValueError(
@@ -587,5 +595,17 @@ def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractS
         cache = FeatureCache.for_dataset(
             cfg.paths.cache_dir, backend, cfg.data.name, dataset, bad_frames=cfg.get("bad_frames", "error")
         )
-        results[split] = cache.extract(dataset, progress=progress)
+        results[split] = cache.extract(dataset, progress=progress, shard=shard, num_shards=num_shards)
     return results
+
+
+def extract_share(shard: int | None = None, num_shards: int | None = None) -> tuple[int, int]:
+    """This process's share of the videos: the given ``shard`` / ``num_shards``, else the ``RANK`` /
+    ``WORLD_SIZE`` that ``torchrun`` sets, else all of them (0 of 1)."""
+    if num_shards is None:
+        num_shards = int(os.environ.get("WORLD_SIZE", 1))
+    if shard is None:
+        shard = int(os.environ.get("RANK", 0)) if num_shards > 1 else 0
+    if not 0 <= shard < num_shards:
+        raise ValueError(f"extract.shard must be in [0, num_shards={num_shards}), got {shard}")
+    return shard, num_shards

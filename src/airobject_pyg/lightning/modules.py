@@ -12,42 +12,44 @@ import lightning as L
 import torch
 from hydra.utils import instantiate
 
-from ..inference import Describer, Descriptors
+from ..eval.protocol import NEGATIVES, ProtocolMetric
+from ..inference import Describer
 from ..nn.losses import dense_feature_loss, matching_loss, sparse_location_loss
 from ..sequence import frame_to_sequence, total_frames
 from .frame_cache import FrameFeatureCache
-
-TRAIN_NEGATIVES = ("within_video", "cross_video")
 
 
 def negative_groups(train_negatives: str, video: torch.Tensor) -> torch.Tensor | None:
     """The matching loss's ``groups``: the video labels (the paper: negatives from the same video) or None (every
     other object of the batch, whatever its video)."""
-    if train_negatives not in TRAIN_NEGATIVES:
-        raise ValueError(f"train_negatives must be one of {TRAIN_NEGATIVES}, got {train_negatives!r}")
+    if train_negatives not in NEGATIVES:
+        raise ValueError(f"train_negatives must be one of {NEGATIVES}, got {train_negatives!r}")
     return video if train_negatives == "within_video" else None
 
 
 class _EvalMixin:
-    """Validation: descriptors of the val items per method, PR-AUC of the protocol at epoch end."""
+    """Validation: each method's descriptors of the val items go into a `ProtocolMetric` (states gathered over
+    processes), whose PR-AUC is logged at epoch end: the same number on 1 process and on N."""
 
     describer: Describer
     negatives: str
     main_method: str
 
     def on_validation_epoch_start(self) -> None:
-        self._val_parts: dict[str, list[Descriptors]] = {}
+        self._val_metrics: dict[str, ProtocolMetric] = {}
 
     def validation_step(self, batch, batch_idx: int) -> None:
         for name, d in self.describer(batch).items():
-            self._val_parts.setdefault(name, []).append(d)
+            if name not in self._val_metrics:
+                self._val_metrics[name] = ProtocolMetric(self.negatives).to(d.desc.device)
+            self._val_metrics[name].update(d.desc, d.obj, d.video, d.side)
 
     def on_validation_epoch_end(self) -> None:
-        for name, parts in self._val_parts.items():
-            summary = Descriptors.cat(parts).score(self.negatives)
+        for name, metric in self._val_metrics.items():
+            summary = metric.compute()
             key = "val/pr_auc" if name == self.main_method else f"val/{name}/pr_auc"
             self.log(key, summary["pr_auc"], prog_bar=name == self.main_method, batch_size=1)
-        self._val_parts = {}
+        self._val_metrics = {}
 
 
 class FrameModule(_EvalMixin, L.LightningModule):

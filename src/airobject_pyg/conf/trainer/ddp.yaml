@@ -7,4 +7,6 @@ devices: -1
 num_nodes: 1
 strategy: ddp
 sync_batchnorm: true
+# Our VideoBatchSampler shards each epoch's batches by rank itself (and the validation loader its items), so
+# Lightning must not wrap it in a DistributedSampler.
 use_distributed_sampler: false
