@@ -215,7 +215,7 @@ def test_corrupt_or_truncated_files_are_recomputed_with_a_warning(dataset, tmp_p
     assert not cache.has("a") and not cache.has("b")
     with pytest.raises(CacheError, match=r"a\.npz is unreadable"):
         cache.load("a")
-    with pytest.warns(UserWarning, match="unreadable or of an older format: extracting the video again"):
+    with pytest.warns(UserWarning, match="unreadable: extracting the video again"):
         stats = cache.extract(dataset, progress=False)
     assert cache.backend.calls == 8 and stats.frames == 8
     assert np.array_equal(cache.load("a").frames[0][1].keypoints, good.frames[0][1].keypoints)

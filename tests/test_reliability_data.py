@@ -229,3 +229,18 @@ def test_two_extractions_share_the_work(tmp_path):
     assert main.backend.frames == 10 and other.backend.frames == 5  # each video extracted once
     assert stats.cached == 1 and stats.frames == 10
     assert main.has("v0", dataset.fingerprint("v0"))
+
+
+def test_files_of_an_older_format_are_extracted_again_with_one_warning(tmp_path):
+    root = davis_layout(tmp_path / "davis", videos=("v0", "v1"), frames=2)
+    dataset = DavisDataset(root)
+    cache = FeatureCache.for_dataset(tmp_path / "cache", SIFT(), "davis", dataset)
+    cache.extract(dataset, progress=False)
+    for name in ("v0", "v1"):  # as an earlier release wrote them
+        with np.load(cache.path(name)) as npz:
+            arrays = {k: npz[k] for k in npz.files if k != "source"}
+        arrays["version"] = np.array(1)
+        np.savez(cache.path(name), **arrays)
+    with pytest.warns(UserWarning, match=r"2 cache files were of an older format \(not 2\)") as caught:
+        stats = cache.extract(dataset, progress=False)
+    assert len(caught) == 1 and stats.outdated == 2 and cache.has("v0", dataset.fingerprint("v0"))

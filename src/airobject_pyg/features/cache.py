@@ -123,6 +123,7 @@ class ExtractStats:
         empty_object_frames: Of these, object-frames with no keypoint inside the mask (the graph code skips them).
         keypoints: Keypoints inside masks, summed over the computed object-frames.
         stale: Of the videos not skipped, those whose file was there but computed from other data (re-extracted).
+        outdated: Of the videos not skipped, those whose file was of an older cache format (re-extracted).
         bad_frames: Unreadable frames skipped (``bad_frames="skip"``), recorded as frames with no objects.
     """
 
@@ -133,6 +134,7 @@ class ExtractStats:
     empty_object_frames: int = 0
     keypoints: int = 0
     stale: int = 0
+    outdated: int = 0
     bad_frames: int = 0
 
     def add_frame(self, points: dict[int, ObjectPoints]) -> None:
@@ -298,6 +300,15 @@ def _unpack(path: Path, arrays: dict[str, np.ndarray], dim: int) -> VideoFeature
     return VideoFeatures(
         str(arrays["name"]), frames, (height, width), tuple(str(n) for n in names), str(arrays["source"])
     )
+
+
+def _version(path: Path) -> int | None:
+    """The format version of a cache file, or None when it does not read."""
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return int(npz["version"])
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
+        return None
 
 
 def _read(path: Path, dim: int) -> VideoFeatures:
@@ -527,6 +538,12 @@ class FeatureCache:
         bar.close()
         if stats.stale:
             log.info("%s: %d videos were extracted again, their data changed since", self.directory, stats.stale)
+        if stats.outdated:
+            warnings.warn(
+                f"{self.directory}: {stats.outdated} cache files were of an older format (not {FORMAT_VERSION}) and "
+                "were extracted again",
+                stacklevel=2,
+            )
         return stats
 
     def _extract_locked(
@@ -551,10 +568,13 @@ class FeatureCache:
             if self.has(name):
                 stats.stale += 1
             elif self.path(name).exists():
-                warnings.warn(
-                    f"cache file {self.path(name)} is unreadable or of an older format: extracting the video again",
-                    stacklevel=3,
-                )
+                version = _version(self.path(name))
+                if version is not None and version != FORMAT_VERSION:
+                    stats.outdated += 1  # an upgrade: reported once, at the end of `extract`
+                else:
+                    warnings.warn(
+                        f"cache file {self.path(name)} is unreadable: extracting the video again", stacklevel=3
+                    )
             self.extract_video(dataset.load(name), stats, progress, source)
         finally:
             lock.release()
