@@ -38,7 +38,8 @@ from torch.utils.flop_counter import FlopCounterMode
 from torch_geometric.data import Batch, Data
 from torch_geometric.utils import scatter
 
-from airobject_pyg.nn.encoder import FusedGATMerge, GraphEncoder, inference_autocast
+from airobject_pyg.nn.encoder import GraphEncoder, inference_autocast
+from airobject_pyg.nn.inference_encoder import FusedGATMerge
 from airobject_pyg.sequence import collate, make_sequence
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "tools" / "dense_reference.py"

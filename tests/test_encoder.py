@@ -18,13 +18,8 @@ from torch_geometric.nn import GATConv, GATv2Conv, MessagePassing
 from torch_geometric.utils import scatter, to_undirected
 
 import airobject_pyg
-from airobject_pyg.nn.encoder import (
-    FusedGATMerge,
-    GraphAttentionLayer,
-    GraphEncoder,
-    NodeEncoder,
-    inference_autocast,
-)
+from airobject_pyg.nn.encoder import GraphAttentionLayer, GraphEncoder, NodeEncoder, inference_autocast
+from airobject_pyg.nn.inference_encoder import FusedGATMerge
 from airobject_pyg.sequence import collate, make_sequence, total_frames
 
 CONF = Path(airobject_pyg.__file__).resolve().parent / "conf"
@@ -259,6 +254,55 @@ def test_inference_copy_equals_eval_encoder(conv):
     assert low.x_s.dtype == torch.float32
     pooled = [scatter(o.x_s, batch.batch, dim=0, dim_size=batch.num_graphs) for o in (ref, low)]
     assert F.cosine_similarity(*pooled, dim=-1).min() > 0.999
+
+
+def randomise(model: nn.Module, seed: int = 0) -> nn.Module:
+    """Every parameter and BatchNorm statistic drawn at random (affine scales and shifts far from 1/0, non-zero
+    biases, running variances in [0.2, 3]): nothing the fused copy folds is at a value that hides a mistake."""
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for module in model.modules():
+            for name, p in module.named_parameters(recurse=False):
+                p.copy_(torch.randn(p.shape, generator=gen) * (0.5 if name != "weight" else p.std().clamp(min=0.1)))
+            if isinstance(module, nn.BatchNorm1d):
+                module.weight.copy_(torch.rand(module.num_features, generator=gen) * 2 + 0.3)
+                module.bias.copy_(torch.randn(module.num_features, generator=gen))
+                module.running_mean.copy_(torch.randn(module.num_features, generator=gen))
+                module.running_var.copy_(torch.rand(module.num_features, generator=gen) * 2.8 + 0.2)
+    return model.eval()
+
+
+def with_self_loops(batch, every: int = 3):
+    """The batch with a self-loop on every ``every``-th node (Delaunay graphs have none)."""
+    nodes = torch.arange(0, batch.num_nodes, every)
+    batch = batch.clone()
+    batch.edge_index = torch.cat([batch.edge_index, torch.stack([nodes, nodes])], dim=1)
+    return batch
+
+
+@pytest.mark.parametrize("self_loops_in_graph", [False, True], ids=["graph-without-loops", "graph-with-loops"])
+@pytest.mark.parametrize(
+    "conv",
+    [
+        partial(GATConv, heads=4, concat=True, negative_slope=0.2, add_self_loops=True),
+        partial(GATConv, heads=2, concat=True, add_self_loops=False),
+        partial(GATConv, heads=3, concat=False, negative_slope=0.1, add_self_loops=False),
+    ],
+    ids=["gat", "gat-no-added-loops", "gat-mean-no-added-loops"],
+)
+def test_inference_copy_folds_random_batchnorm_and_biases(conv, self_loops_in_graph):
+    model = randomise(small_encoder(conv=conv), seed=1)
+    assert all(float(layer.conv.bias.detach().abs().min()) > 0 for layer in model.layers)
+    fast = model.for_inference()
+    assert all(isinstance(m, FusedGATMerge) for m in fast.merges)
+    batch = collate(make_sequences(frames=(1, 4, 2, 3)))
+    if self_loops_in_graph:
+        batch = with_self_loops(batch)
+    with torch.no_grad():
+        ref, out = model(batch), fast(batch)
+    assert ref.x_s.abs().max() > 1e-3  # not all switched off by the random ReLUs
+    torch.testing.assert_close(out.x_s, ref.x_s, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(out.x_l, ref.x_l, atol=1e-5, rtol=1e-4)
 
 
 def test_inference_copy_is_a_snapshot_and_checks_the_descriptor_width():
