@@ -15,7 +15,9 @@ from torch_geometric.data import Batch, Data
 from torch_geometric.utils import to_undirected
 
 import airobject_pyg
-from airobject_pyg.nn.baselines import NetVLAD, NetVLADSeqNet, SeqNet, kmeans, local_matching_scores
+from airobject_pyg.nn.baselines import NetVLAD, SeqNet, kmeans, local_matching_scores
+from airobject_pyg.nn.frame_models import NetVLADFrames
+from airobject_pyg.nn.temporal import FrameSeqNet, TemporalEncoder
 from airobject_pyg.sequence import collate, make_sequence
 
 D_P = 6
@@ -171,23 +173,28 @@ def test_seqnet_errors():
         model(torch.randn(5, D_P), torch.tensor([3, 3]))
 
 
-def test_netvlad_seqnet_batches_and_trains():
+def test_the_seqnet_baseline_batches_and_trains():
+    """The SeqNet baseline as it runs: NetVLAD frame descriptors (stage 1), `FrameSeqNet` over them (stage 2)."""
     torch.manual_seed(5)
-    model = NetVLADSeqNet(D_P, num_clusters=K, seqnet_dim=7, alpha=2.0).double()
+    frames_model = NetVLADFrames(NetVLAD(D_P, num_clusters=K, alpha=2.0)).double()
+    seqnet = FrameSeqNet(D_P, num_clusters=K, out_dim=7).double()
+    assert isinstance(seqnet, TemporalEncoder) and seqnet.uses_frame_descriptors and seqnet.d_o == K * D_P
     frames = make_frames(SIZES, seed=6)
     batch = to_batch(frames)
-    out = model(batch.x, batch)
-    assert out.shape == (len(SIZES), 7) and model.out_dim == 7
+    out = seqnet(None, batch, frames_model(batch).descriptors)
+    assert out.shape == (len(SIZES), 7) and seqnet.out_dim == 7
     with torch.no_grad():
         for b, seq in enumerate(frames):
             one = to_batch([seq])
-            torch.testing.assert_close(out[b : b + 1].detach(), model(one.x, one), atol=1e-12, rtol=0)
+            torch.testing.assert_close(out[b : b + 1].detach(), seqnet(None, one, frames_model(one).descriptors))
     (out * torch.randn_like(out)).sum().backward()
-    for name, p in model.named_parameters():
+    for name, p in [*frames_model.named_parameters(), *seqnet.named_parameters()]:
         assert p.grad is not None and p.grad.abs().sum() > 0, f"no gradient reaches {name}"
-    weight = model.seqnet.conv.weight.detach().clone()
-    model.reset_parameters()
-    assert not torch.equal(weight, model.seqnet.conv.weight)
+    weight = seqnet.seqnet.conv.weight.detach().clone()
+    seqnet.reset_parameters()
+    assert not torch.equal(weight, seqnet.seqnet.conv.weight)
+    with pytest.raises(ValueError, match="FrameSeqNet: needs frame_descriptors"):
+        seqnet(None, batch, None)
 
 
 def e(*values: float) -> Tensor:
@@ -259,16 +266,21 @@ def test_local_matching_errors_and_empty_lists():
         local_matching_scores([torch.randn(3, 4)], [torch.randn(3, 4)], ratio=1.5)
 
 
-@pytest.mark.parametrize("name", ["netvlad", "seqnet"])
-def test_every_baseline_config_composes_instantiates_and_runs(name):
-    assert sorted(p.stem for p in (CONF / "model" / "baseline").glob("*.yaml")) == ["netvlad", "seqnet"]
+def test_the_baseline_model_configs_compose_instantiate_and_run():
+    assert sorted(p.stem for p in (CONF / "model" / "baseline").glob("*.yaml")) == ["netvlad"]
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
-        cfg = compose(overrides=[f"+model/baseline={name}", f"+features.dim={D_P}"])
-    model = instantiate(cfg.model.baseline).double().eval()
+        netvlad = compose(overrides=["+model/baseline=netvlad", f"+features.dim={D_P}"])
+        seqnet = compose(config_name="train", overrides=["model=seqnet", f"features.dim={D_P}"])
+    model = instantiate(netvlad.model.baseline).double().eval()
     batch = to_batch(make_frames(SIZES, seed=8))
     with torch.no_grad():
         out = model(batch.x, batch)
-    rows = sum(len(s) for s in SIZES) if name == "netvlad" else len(SIZES)
-    assert out.shape == (rows, model.out_dim)
-    assert model.out_dim == (32 * D_P if name == "netvlad" else 4096)
+    rows = sum(len(s) for s in SIZES)
+    assert out.shape == (rows, model.out_dim) and model.out_dim == 32 * D_P
     torch.testing.assert_close(out.norm(dim=1), torch.ones(rows, dtype=torch.float64))
+    frames_model = instantiate(seqnet.model.frame_model).double().eval()
+    temporal = instantiate(seqnet.model.temporal).double().eval()
+    with torch.no_grad():
+        out = temporal(None, batch, frames_model(batch).descriptors)
+    assert isinstance(temporal, FrameSeqNet) and out.shape == (len(SIZES), 4096)
+    torch.testing.assert_close(out.norm(dim=1), torch.ones(len(SIZES), dtype=torch.float64))

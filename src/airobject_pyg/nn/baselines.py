@@ -211,53 +211,6 @@ class SeqNet(nn.Module):
         return F.normalize(mean, dim=1)
 
 
-class NetVLADSeqNet(nn.Module):
-    """The SeqNet baseline of the paper: per-frame NetVLAD on the keypoint descriptors, then SeqNet over time.
-
-    Args:
-        d_p: Keypoint descriptor width ``D_p``.
-        num_clusters: NetVLAD clusters.
-        seqnet_dim: SeqNet output width.
-        kernel: SeqNet temporal filter length.
-        alpha: NetVLAD's initial assignment sharpness.
-        normalize_input: L2-normalise keypoint descriptors before NetVLAD.
-
-    Shapes:
-        - x: ``[N, D_p]`` (``batch.x``); output: ``[B, seqnet_dim]``, unit rows.
-    """
-
-    def __init__(
-        self,
-        d_p: int,
-        num_clusters: int = 32,
-        seqnet_dim: int = 4096,
-        kernel: int = 1,
-        alpha: float = 100.0,
-        normalize_input: bool = True,
-    ) -> None:
-        super().__init__()
-        self.netvlad = NetVLAD(d_p, num_clusters=num_clusters, alpha=alpha, normalize_input=normalize_input)
-        self.seqnet = SeqNet(self.netvlad.out_dim, seqnet_dim, kernel=kernel)
-        self.out_dim = seqnet_dim
-
-    def reset_parameters(self) -> None:
-        """Re-initialise NetVLAD and SeqNet."""
-        self.netvlad.reset_parameters()
-        self.seqnet.reset_parameters()
-
-    def forward(self, x: Tensor, batch: Batch) -> Tensor:
-        """One descriptor per sequence of ``batch``.
-
-        Args:
-            x: Keypoint descriptors of the batch's nodes (``batch.x``).
-            batch: A `Batch` of `ObjectSequence` objects.
-
-        Returns:
-            ``[B, seqnet_dim]`` unit descriptors.
-        """
-        return self.seqnet(self.netvlad(x, batch), torch.as_tensor(batch.num_frames, device=x.device))
-
-
 def _pad(descs: list[Tensor], name: str, dim: int | None) -> tuple[Tensor, Tensor, int]:
     """Check and L2-normalise a list of ``[n_i, D]`` sets; pad them to ``[len, max n, D]`` with a mask."""
     for i, d in enumerate(descs):

@@ -1,16 +1,18 @@
-"""Stage-1 models (a batch of object frames in, one descriptor per frame out) and SeqNet over their output."""
+"""Stage-1 models: a batch of object frames in, one descriptor per frame out.
+
+(SeqNet over their output, the SeqNet baseline's stage 2, is `airobject_pyg.nn.temporal.FrameSeqNet`.)
+"""
 
 from __future__ import annotations
 
 import copy
 from collections.abc import Iterable
-from typing import ClassVar, NamedTuple
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
 from torch_geometric.data import Batch
 
-from .baselines import SeqNet
 from .node_features import NodeFeatures
 
 
@@ -85,24 +87,5 @@ class NetVLADFrames(nn.Module):
         self.initialised.fill_(True)
 
 
-class FrameSeqNet(nn.Module):
-    """SeqNet over the frozen stage-1 NetVLAD descriptors of each sequence's frames (the SeqNet baseline).
-
-    Args:
-        d_p: Keypoint descriptor width of the NetVLAD backbone.
-        num_clusters: NetVLAD clusters (the frame descriptors have ``num_clusters * d_p`` dims).
-        out_dim: SeqNet output width (4096 in the paper).
-        kernel: Temporal filter length (1: any sequence length).
-    """
-
-    uses_frame_descriptors: ClassVar[bool] = True
-
-    def __init__(self, d_p: int, num_clusters: int = 32, out_dim: int = 4096, kernel: int = 1):
-        super().__init__()
-        self.seqnet = SeqNet(d_p * num_clusters, out_dim, kernel=kernel)
-        self.out_dim = out_dim
-
-    def forward(self, feats: NodeFeatures | None, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        if frame_descriptors is None:
-            raise ValueError("FrameSeqNet needs the stage-1 frame descriptors, got None")
-        return self.seqnet(frame_descriptors, torch.as_tensor(batch.num_frames, device=frame_descriptors.device))
+# Checkpoints written before FrameSeqNet moved to nn/temporal/ name it here.
+from .temporal.seqnet import FrameSeqNet  # noqa: E402, F401

@@ -12,7 +12,7 @@ frame_model:
   _target_: airobject_pyg.nn.frame_models.NetVLADFrames
 
 temporal:
-  _target_: airobject_pyg.nn.frame_models.FrameSeqNet
+  _target_: airobject_pyg.nn.temporal.FrameSeqNet
   d_p: ${features.dim}
   num_clusters: ${model.frame_model.netvlad.num_clusters}
   out_dim: 4096

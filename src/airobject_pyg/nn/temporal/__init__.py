@@ -8,6 +8,7 @@ from airobject_pyg.nn.temporal.attention import AttentionTCN
 from airobject_pyg.nn.temporal.base import TemporalEncoder
 from airobject_pyg.nn.temporal.frames import SLP, ConcatSLPSeqNet, MeanOfFrames
 from airobject_pyg.nn.temporal.gat import TemporalGAT, temporal_knn_edges
+from airobject_pyg.nn.temporal.seqnet import FrameSeqNet
 from airobject_pyg.nn.temporal.tcn import TCN, UniqueFeaturesTCN
 
 __all__ = [
@@ -15,6 +16,7 @@ __all__ = [
     "TCN",
     "AttentionTCN",
     "ConcatSLPSeqNet",
+    "FrameSeqNet",
     "MeanOfFrames",
     "TemporalEncoder",
     "TemporalGAT",
