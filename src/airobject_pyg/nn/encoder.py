@@ -37,8 +37,13 @@ if TYPE_CHECKING:
 ConvFactory = Callable[..., MessagePassing]
 """``conv(in_channels=int, out_channels=int) -> MessagePassing`` with ``forward(x, edge_index) -> [N, C_out]``."""
 
-default_conv: ConvFactory = partial(GATConv, heads=4, concat=True, negative_slope=0.2, add_self_loops=True)
-"""The public code's graph attention layer: 4 concatenated heads, LeakyReLU slope 0.2, self-loops."""
+GAT_DEFAULTS: dict = {"heads": 4, "concat": True, "negative_slope": 0.2, "add_self_loops": True}
+"""The public code's graph attention settings: 4 concatenated heads, LeakyReLU slope 0.2, self-loops. The one
+place they are written: the configs (``conf/model/encoder/conv/gat.yaml``, ``gatv2.yaml``) read them through the
+``${gat_default:<key>}`` resolver."""
+
+default_conv: ConvFactory = partial(GATConv, **GAT_DEFAULTS)
+"""The public code's graph attention layer (`GAT_DEFAULTS`)."""
 
 
 @contextlib.contextmanager
