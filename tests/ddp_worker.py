@@ -15,8 +15,9 @@ from pathlib import Path
 import lightning as L
 import torch
 from conftest import SMALL_MODEL, compose_config
+from hydra.utils import instantiate
 
-from airobject_pyg.pipeline import _frame_module, _trainer, make_datamodule
+from airobject_pyg.pipeline import _trainer, make_datamodule
 
 OVERRIDES = [
     "experiment=baseline_2d",
@@ -46,7 +47,7 @@ def main(out: Path, home: Path) -> None:
     cfg = compose_config("train", OVERRIDES, out, home)
     L.seed_everything(0)
     datamodule = make_datamodule(cfg)
-    module = _frame_module(cfg, cfg.stage1.module)
+    module = instantiate(cfg.stage1.module)
     trainer = _trainer(cfg, "stage1", 2, True, out)
     recorder = Recorder()
     trainer.callbacks.append(recorder)

@@ -15,9 +15,10 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from airobject_pyg.data.video import DatasetError, Frame, Video
-from airobject_pyg.features import SIFT, CacheError, FeatureCache, KeypointBackend, extract_splits, settings_key
+from airobject_pyg.features import SIFT, CacheError, FeatureCache, KeypointBackend, settings_key
 from airobject_pyg.features.cache import extract_frame
 from airobject_pyg.io import atomic_write
+from airobject_pyg.pipeline import extract_splits
 
 CONF = Path(__file__).resolve().parents[1] / "src" / "airobject_pyg" / "conf"
 HEIGHT, WIDTH = 48, 64
@@ -295,8 +296,8 @@ def test_dataset_directory_is_keyed_by_name_and_root(tmp_path):
 
 
 def test_the_datamodule_reads_the_directory_the_extract_command_writes(tmp_path):
-    from airobject_pyg.data.datamodule import VideoObjectDataModule
     from airobject_pyg.graphs import ObjectGraphBuilder
+    from airobject_pyg.lightning.datamodule import VideoObjectDataModule
 
     dataset = TinyDataset(tmp_path / "one", videos=("a",), num_frames=1)
     cache = FeatureCache.for_dataset(tmp_path, SIFT(), "tiny", dataset)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 from conftest import SMALL_MODEL, compose_config
+from hydra.utils import instantiate
 from torch_geometric.data import Data
 from torch_geometric.utils import scatter
 
@@ -23,13 +24,9 @@ def test_cached_stage2_equals_uncached_stage2_on_real_batches(temporal, tmp_path
     cfg = compose_config("train", overrides, tmp_path, tiny_home)
     dm = make_datamodule(cfg)
     dm.prepare_data()
-    dm.sample = "sequences"
+    dm = dm.sampling("sequences")
     torch.manual_seed(0)
-    module = SequenceModule(
-        frame_model=resolved(cfg.model.frame_model),
-        temporal=resolved(cfg.model.temporal),
-        **{**resolved(cfg.stage2.module), "cached_features": True},
-    )
+    module = instantiate(cfg.stage2.module, cached_features=True)
     module.train()  # the temporal encoder trains; the frame model stays in eval mode
     module.frame_cache = FrameFeatureCache.build(module.frame_model, dm.load_tracks("train"), batch_size=7)
     for batch in list(dm.train_dataloader())[:3]:

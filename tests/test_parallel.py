@@ -13,6 +13,7 @@ import lightning as L
 import pytest
 import torch
 from conftest import compose_config
+from hydra.utils import instantiate
 from test_reliability_data import davis_layout
 from torch.utils.data import DataLoader
 
@@ -22,7 +23,7 @@ from airobject_pyg.eval.protocol import ProtocolMetric, evaluate_descriptors
 from airobject_pyg.features import FeatureCache
 from airobject_pyg.features.cache import extract_share
 from airobject_pyg.features.opencv import SIFT
-from airobject_pyg.pipeline import _frame_module, make_datamodule
+from airobject_pyg.pipeline import make_datamodule
 
 TESTS = Path(__file__).parent
 
@@ -53,7 +54,7 @@ def test_two_ddp_processes_train_disjoint_batches_to_the_same_weights(tmp_path, 
     from ddp_worker import OVERRIDES
 
     cfg = compose_config("train", [o for o in OVERRIDES if not o.startswith("trainer")], tmp_path / "one", tiny_home)
-    module = _frame_module(cfg, cfg.stage1.module)
+    module = instantiate(cfg.stage1.module)
     module.frame_model.load_state_dict(torch.load(out / "weights.pt"))
     trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_checkpointing=False)
     one = trainer.validate(module, datamodule=make_datamodule(cfg), verbose=False)[0]["val/pr_auc"]

@@ -8,11 +8,12 @@ import lightning as L
 import pytest
 import torch
 from conftest import CONF_DIR, SMALL_MODEL, compose_config, shared_data
+from hydra.utils import instantiate
 
 from airobject_pyg import evaluate, train
 from airobject_pyg.lightning.modules import FrameModule, SequenceModule
 from airobject_pyg.pipeline import evaluate as evaluate_module
-from airobject_pyg.pipeline import make_datamodule, provenance, resolved
+from airobject_pyg.pipeline import make_datamodule, resolved
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 NETVLAD_SMALL = ["model.frame_model.netvlad.num_clusters=4"]
@@ -60,9 +61,7 @@ def _datamodule(cfg):
 
 
 def _stage1(cfg) -> FrameModule:
-    return FrameModule(
-        frame_model=resolved(cfg.model.frame_model), name=cfg.model.frame_name, **resolved(cfg.stage1.module)
-    )
+    return instantiate(cfg.stage1.module)
 
 
 def test_stage2_freezes_stage1_parameters_and_batchnorm(tmp_path, tiny_home):
@@ -73,7 +72,7 @@ def test_stage2_freezes_stage1_parameters_and_batchnorm(tmp_path, tiny_home):
     stage2.load_frame_model(stage1.frame_model.state_dict())
     before = {k: v.clone() for k, v in stage2.frame_model.state_dict().items()}
     temporal_before = {k: v.clone() for k, v in stage2.temporal.state_dict().items()}
-    dm.sample = "sequences"
+    dm = dm.sampling("sequences")
     stage2.train()
     assert not stage2.frame_model.training  # BatchNorm keeps its running statistics
     optimizer = stage2.configure_optimizers()
@@ -106,7 +105,7 @@ def test_checkpoint_round_trip_gives_the_same_numbers(tmp_path, tiny_home):
 def test_resume_continues_the_step_count(tmp_path, tiny_home):
     cfg = compose_config("train", tiny("baseline_2d"), tmp_path, tiny_home)
     dm = _datamodule(cfg)
-    dm.sample = "frames"
+    dm = dm.sampling("frames")
     first = L.Trainer(
         max_epochs=1,
         logger=False,
@@ -152,19 +151,15 @@ def test_training_learns_on_a_small_generated_dataset(tmp_path, tiny_home):
     before_2d, before = scores["2d_baseline"]["pr_auc"], scores["airobject"]["pr_auc"]
     fit = dict(logger=False, enable_progress_bar=False, limit_val_batches=0, enable_checkpointing=False)
 
-    stage1 = FrameModule(frame_model=resolved(cfg.model.frame_model), **(resolved(cfg.stage1.module) | {"lr": 1e-3}))
-    dm.sample = "frames"
+    stage1 = instantiate(cfg.stage1.module, lr=1e-3)
+    dm = dm.sampling("frames")
     L.Trainer(max_epochs=10, **fit).fit(stage1, datamodule=dm)
     after_2d = evaluate_module(cfg, dm, stage1, "train")["2d_baseline"]["pr_auc"]
     assert after_2d > before_2d + 0.1, (before_2d, after_2d)
 
-    stage2 = SequenceModule(
-        frame_model=stage1.hparams.frame_model,
-        temporal=resolved(cfg.model.temporal),
-        **(resolved(cfg.stage2.module) | {"lr": 1e-3}),
-    )
+    stage2 = instantiate(cfg.stage2.module, frame_model=stage1.hparams.frame_model, lr=1e-3)
     stage2.load_frame_model(stage1.frame_model.state_dict())
-    dm.sample = "sequences"
+    dm = dm.sampling("sequences")
     L.Trainer(max_epochs=10, **fit).fit(stage2, datamodule=dm)
     after = evaluate_module(cfg, dm, stage2, "train")["airobject"]["pr_auc"]
     assert after > before + 0.1, (before, after)
@@ -176,7 +171,9 @@ def test_evaluate_a_checkpoint_on_real_davis(tmp_path, tiny_home):
     train.main(cfg)
     ckpt = tmp_path / "train" / "stage.ckpt"
     module = SequenceModule(
-        frame_model=resolved(cfg.model.frame_model), temporal=resolved(cfg.model.temporal), provenance=provenance(cfg)
+        frame_model=resolved(cfg.model.frame_model),
+        temporal=resolved(cfg.model.temporal),
+        provenance=resolved(cfg.provenance),
     )
     L.Trainer(logger=False).strategy.connect(module)
     torch.save(

@@ -14,7 +14,6 @@ from torch_geometric.data import Data
 from torch_geometric.utils import scatter
 
 import airobject_pyg.eval.protocol as protocol_module
-from airobject_pyg.data.datamodule import evaluation_items
 from airobject_pyg.data.tracks import ObjectTrack
 from airobject_pyg.eval.metrics import PRMetric, pr_counts, pr_summary
 from airobject_pyg.eval.protocol import (
@@ -30,6 +29,7 @@ from airobject_pyg.eval.protocol import (
     split_halves,
 )
 from airobject_pyg.inference import FLOOR_NAME, Describer
+from airobject_pyg.lightning.datamodule import evaluation_items
 from airobject_pyg.nn.frame_models import FrameOutput
 from airobject_pyg.sequence import collate, total_frames
 

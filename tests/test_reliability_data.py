@@ -21,9 +21,10 @@ from airobject_pyg.data.images import read_image, truncation
 from airobject_pyg.data.pretrain.dataset import write_frame
 from airobject_pyg.data.video import DatasetError
 from airobject_pyg.data.ytvis import YTVISDataset
-from airobject_pyg.features import FeatureCache, extract_splits
+from airobject_pyg.features import FeatureCache
 from airobject_pyg.features.opencv import SIFT
 from airobject_pyg.io import STALE_TMP_SECONDS, atomic_write
+from airobject_pyg.pipeline import extract_splits
 
 CONF = Path(__file__).resolve().parents[1] / "src" / "airobject_pyg" / "conf"
 H, W = 96, 128

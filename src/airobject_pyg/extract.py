@@ -12,7 +12,7 @@ import logging
 import hydra
 from omegaconf import DictConfig
 
-from airobject_pyg.features.cache import extract_splits
+from airobject_pyg.pipeline import extract_splits
 
 log = logging.getLogger(__name__)
 

@@ -14,9 +14,10 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from .checks import read_checkpoint
-from .data.datamodule import VideoObjectDataModule
 from .eval.plots import plot_pr_curves, write_results
+from .features.cache import ExtractStats, FeatureCache, extract_share
 from .inference import local_matching
+from .lightning.datamodule import VideoObjectDataModule
 from .lightning.modules import FrameModule, SequenceModule
 
 log = logging.getLogger(__name__)
@@ -31,11 +32,6 @@ def seed_and_log(cfg: DictConfig) -> None:
     L.seed_everything(cfg.seed, workers=True)
     if cfg.get("print_config"):
         log.info("config:\n%s", OmegaConf.to_yaml(cfg, resolve=False))
-
-
-def provenance(cfg: DictConfig) -> dict:
-    """What a checkpoint must remember besides the network to be evaluated later: how inputs were made."""
-    return {"features": resolved(cfg.features), "graph": resolved(cfg.graph), "data": cfg.data.name}
 
 
 def make_datamodule(
@@ -83,24 +79,32 @@ def _best(trainer: L.Trainer, cls: type[L.LightningModule], module: L.LightningM
     return module
 
 
-def _frame_module(cfg: DictConfig, module_options: Any) -> FrameModule:
-    return FrameModule(
-        frame_model=resolved(cfg.model.frame_model),
-        name=cfg.model.frame_name,
-        mean_name=cfg.model.get("mean_name"),
-        negatives=cfg.eval.negatives,
-        provenance=provenance(cfg),
-        **resolved(module_options),
-    )
+def fit_stage(
+    cfg: DictConfig,
+    stage: str,
+    module: L.LightningModule,
+    datamodule: VideoObjectDataModule,
+    max_epochs: int,
+    run_dir: Path,
+    resume: str | None = None,
+) -> L.LightningModule:
+    """Fit one stage (``stage0``, ``stage1``, ``stage2``): its Trainer, checkpoints under
+    ``<run_dir>/checkpoints/<stage>/``, logs under ``logs/<stage>/``; returns the best epoch's module."""
+    trainer = _trainer(cfg, stage, max_epochs, datamodule.has_split("val"), run_dir)
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
+    log.info("%s trained in %.0f s", stage, time.perf_counter() - start)
+    return _best(trainer, type(module), module)
 
 
 def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     """Self-supervised pre-training of the frame model (``cfg.pretrain``; None when it is not configured, or when
     stage 1 comes from a checkpoint).
 
-    The frame model trains as in stage 1, on the pre-training data's frames (random views of real images:
-    positives are the views of one region, negatives the other regions of the batch); its validation split is
-    the main data's, so the epoch kept is chosen on the task's own validation videos.
+    The frame model trains as in stage 1 (``stage1.module`` merged with ``pretrain.module``), on the pre-training
+    data's frames (random views of real images: positives are the views of one region, negatives the other regions
+    of the batch); its validation split is the main data's, so the epoch kept is chosen on the task's own
+    validation videos.
     """
     pre = cfg.get("pretrain")
     if not pre:
@@ -114,17 +118,11 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
             f"pretrain has settings ({sorted(pre)}) but no data: choose one with pretrain=coco_davis or "
             "pretrain=folder pretrain.root=<images>, or pretrain=none"
         )
-    module = _frame_module(cfg, OmegaConf.merge(cfg.stage1.module, pre.get("module") or {}))
+    module = instantiate(OmegaConf.merge(cfg.stage1.module, pre.get("module") or {}))
     splits = {**resolved(pre.data.splits), "val": resolved(cfg.data.splits.get("val"))}
     data = OmegaConf.create({"name": pre.data.name, "splits": splits})
-    datamodule = make_datamodule(cfg, data=data, overrides=pre.get("datamodule"))
-    datamodule.sample = "frames"
-    has_val = datamodule.has_split("val")
-    trainer = _trainer(cfg, "stage0", pre.max_epochs, has_val, run_dir)
-    start = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule, ckpt_path=pre.get("resume"))
-    log.info("stage 0 (pre-training) trained in %.0f s", time.perf_counter() - start)
-    return _best(trainer, FrameModule, module)
+    datamodule = make_datamodule(cfg, data=data, overrides=pre.get("datamodule")).sampling("frames")
+    return fit_stage(cfg, "stage0", module, datamodule, pre.max_epochs, run_dir, pre.get("resume"))
 
 
 def fit_stage1(
@@ -134,18 +132,13 @@ def fit_stage1(
     if cfg.stage1.checkpoint:
         log.info("stage 1 from %s", cfg.stage1.checkpoint)
         return FrameModule.load_from_checkpoint(cfg.stage1.checkpoint, map_location="cpu")
-    module = _frame_module(cfg, cfg.stage1.module)
+    module = instantiate(cfg.stage1.module)
     if start_from is not None:
         module.frame_model.load_state_dict(start_from.frame_model.state_dict(), strict=True)
     if cfg.stage1.max_epochs == 0 and start_from is not None:
         return module
-    datamodule.sample = "frames"
-    has_val = datamodule.has_split("val")
-    trainer = _trainer(cfg, "stage1", cfg.stage1.max_epochs, has_val, run_dir)
-    start = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.stage1.resume)
-    log.info("stage 1 trained in %.0f s", time.perf_counter() - start)
-    return _best(trainer, FrameModule, module)
+    frames = datamodule.sampling("frames")
+    return fit_stage(cfg, "stage1", module, frames, cfg.stage1.max_epochs, run_dir, cfg.stage1.resume)
 
 
 def fit_stage2(
@@ -158,40 +151,28 @@ def fit_stage2(
     if stage1 is None and not cfg.stage2.resume:
         raise ValueError("fit_stage2 needs the stage-1 model unless it resumes from stage2.resume")
     resumed = read_checkpoint(cfg.stage2.resume, "stage2.resume") if stage1 is None else None
+    # The frame model the stage-1 module was built with (a stage1.checkpoint may come from another config).
     frame_model = stage1.hparams.frame_model if resumed is None else resumed["hyper_parameters"]["frame_model"]
-    module = SequenceModule(
-        frame_model=frame_model,
-        temporal=resolved(cfg.model.temporal),
-        name=cfg.model.name,
-        frame_name=cfg.model.frame_name,
-        mean_name=cfg.model.get("mean_name"),
-        negatives=cfg.eval.negatives,
-        provenance=provenance(cfg),
-        **resolved(cfg.stage2.module),
-    )
+    module = instantiate(cfg.stage2.module, frame_model=frame_model)
     if resumed is not None:  # the weights now, so that everything before Trainer.fit's restore sees them
         module.load_state_dict(resumed["state_dict"], strict=True)
     else:
         module.load_frame_model(stage1.frame_model.state_dict())
     if stage1 is not None and cfg.stage2.get("init_from_frame_head") and module.init_temporal_from_frame_head():
         log.info("stage 2: the temporal encoder starts from the trained 2D head (a node-weighted 3D baseline)")
-    datamodule.sample = "sequences"
-    has_val = datamodule.has_split("val")
-    if not module.trainable:
-        trainer = _trainer(cfg, "stage2", 0, has_val, run_dir)
-        if has_val:
-            trainer.validate(module, datamodule=datamodule)
-        else:
-            trainer.strategy.connect(module)
-        path = run_dir / "checkpoints" / "stage2" / "last.ckpt"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        trainer.save_checkpoint(path)
-        return module
-    trainer = _trainer(cfg, "stage2", cfg.stage2.max_epochs, has_val, run_dir)
-    start = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.stage2.resume)
-    log.info("stage 2 trained in %.0f s", time.perf_counter() - start)
-    return _best(trainer, SequenceModule, module)
+    sequences = datamodule.sampling("sequences")
+    if module.trainable:
+        return fit_stage(cfg, "stage2", module, sequences, cfg.stage2.max_epochs, run_dir, cfg.stage2.resume)
+    has_val = sequences.has_split("val")
+    trainer = _trainer(cfg, "stage2", 0, has_val, run_dir)
+    if has_val:
+        trainer.validate(module, datamodule=sequences)
+    else:
+        trainer.strategy.connect(module)
+    path = run_dir / "checkpoints" / "stage2" / "last.ckpt"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    trainer.save_checkpoint(path)
+    return module
 
 
 def evaluate(
@@ -252,3 +233,38 @@ def load_checkpoint(cfg: DictConfig) -> tuple[L.LightningModule, dict, dict]:
             f"features={features.get('name')} gives dim {features.get('dim')}: use the checkpoint's features"
         )
     return module, features, graph
+
+
+def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractStats]:
+    """Extract the features of every split a config asks for (what ``python -m airobject_pyg.extract`` runs).
+
+    Args:
+        cfg: A config with ``features.backend`` and ``features.dim`` (a ``conf/features`` choice), ``data.name`` and
+            ``data.splits.<split>`` (instantiable `VideoDataset` s), ``paths.cache_dir`` and ``splits`` (the splits
+            to extract; those that ``data`` lacks or sets to null are skipped), optionally ``bad_frames``
+            (`FeatureCache`) and ``shard`` / ``num_shards`` (`extract_share`).
+        progress: Show progress bars.
+
+    Returns:
+        Split -> what its extraction did.
+
+    Raises:
+        ValueError: ``features.dim`` differs from the backend's descriptor dimension.
+    """
+    shard, num_shards = extract_share(cfg.get("shard"), cfg.get("num_shards"))
+    backend = instantiate(cfg.features.backend)
+    if int(cfg.features.dim) != backend.dim:
+        raise ValueError(
+            f"features.dim is {cfg.features.dim} but {type(backend).__name__} gives {backend.dim}-D descriptors"
+        )
+    results = {}
+    for split in cfg.splits:
+        if cfg.data.splits.get(split) is None:  # absent, or null (YouTube-VIS has no labelled val split)
+            log.info("data %s has no %s split: skipped", cfg.data.name, split)
+            continue
+        dataset = instantiate(cfg.data.splits[split])
+        cache = FeatureCache.for_dataset(
+            cfg.paths.cache_dir, backend, cfg.data.name, dataset, bad_frames=cfg.get("bad_frames", "error")
+        )
+        results[split] = cache.extract(dataset, progress=progress, shard=shard, num_shards=num_shards)
+    return results

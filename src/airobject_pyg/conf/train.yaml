@@ -17,6 +17,11 @@ defaults:
   - experiment: null
 
 seed: 0
+# What a checkpoint must remember besides the networks to be evaluated later: how its inputs were made.
+provenance:
+  features: ${features}
+  graph: ${graph}
+  data: ${data.name}
 # Print the composed config at start.
 print_config: true
 
@@ -27,7 +32,16 @@ stage1:
   # Resume an interrupted stage-1 run from this checkpoint (e.g. <run>/checkpoints/stage1/last.ckpt).
   resume: null
   max_epochs: 8
+  # The stage's LightningModule; the networks, names and negatives come from the model and eval groups.
   module:
+    _target_: airobject_pyg.lightning.modules.FrameModule
+    _recursive_: false  # the networks are built inside the module, from their configs (kept in the checkpoint)
+    _convert_: all
+    frame_model: ${model.frame_model}
+    name: ${model.frame_name}
+    mean_name: ${oc.select:model.mean_name,null}
+    negatives: ${eval.negatives}
+    provenance: ${provenance}
     lr: 1.0e-4
     margin: 0.2
     # The paper's eq. 5: every negative pair, summed. The public code's form (hardest negative per row,
@@ -48,6 +62,17 @@ stage2:
   # false keeps the paper's random initialisation.
   init_from_frame_head: false
   module:
+    _target_: airobject_pyg.lightning.modules.SequenceModule
+    _recursive_: false
+    _convert_: all
+    # The frozen stage-1 network: the pipeline passes the one stage 1 was built with.
+    frame_model: ${model.frame_model}
+    temporal: ${oc.select:model.temporal,null}
+    name: ${oc.select:model.name,null}
+    frame_name: ${model.frame_name}
+    mean_name: ${oc.select:model.mean_name,null}
+    negatives: ${eval.negatives}
+    provenance: ${provenance}
     lr: 1.0e-4
     margin: 0.2
     # The public code's form: the hardest negative of each row, averaged over pairs.

@@ -12,7 +12,7 @@ Difference from the authors: they built the evaluation set from 4-frame windows 
 video's trailing frames; this protocol uses every frame it is given, i.e. all frames of the video.
 
 The functions here are model-agnostic: an object's number of valid frames in, its items' sides and frame positions
-out (`evaluation_positions`, which `airobject_pyg.data.datamodule.evaluation_items` uses); descriptors (or pairwise
+out (`evaluation_positions`, which `airobject_pyg.lightning.datamodule.evaluation_items` uses); descriptors (or pairwise
 scores) and their labels in, `PRCounts` out (`descriptor_counts`, `score_counts`, optionally into a `PRMetric`) or
 straight to the `pr_summary` (`evaluate_descriptors`, `evaluate_scores`). A frame is valid with at least
 `airobject_pyg.data.tracks.MIN_KEYPOINTS` keypoints inside the object's mask.
@@ -88,7 +88,7 @@ def evaluation_positions(num_frames: int, seq_len: int | None = None) -> list[tu
     """The evaluation items of one object with ``num_frames`` valid frames: ``(side, positions)`` per item.
 
     The query half then the reference half (`split_halves`), each cut into chunks of ``seq_len`` (`chunk`); empty
-    for an object with fewer than 4 valid frames. This is what `airobject_pyg.data.datamodule.evaluation_items`
+    for an object with fewer than 4 valid frames. This is what `airobject_pyg.lightning.datamodule.evaluation_items`
     turns into the graphs that every reported number is computed from.
     """
     halves = split_halves(range(num_frames))

@@ -9,7 +9,6 @@ from airobject_pyg.features.cache import (
     VideoFeatures,
     extract_frame,
     extract_frames,
-    extract_splits,
     object_points,
     settings_key,
 )
@@ -32,7 +31,6 @@ __all__ = [
     "check_image",
     "extract_frame",
     "extract_frames",
-    "extract_splits",
     "keep_strongest",
     "object_points",
     "settings_key",

@@ -1,5 +1,5 @@
 # Object sequences for both stages and the evaluation view (the data's splits are passed in by the entry point).
-_target_: airobject_pyg.data.datamodule.VideoObjectDataModule
+_target_: airobject_pyg.lightning.datamodule.VideoObjectDataModule
 name: ${data.name}
 backend: ${features.backend}
 cache_dir: ${paths.cache_dir}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Mapping
 from pathlib import Path
@@ -10,10 +11,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader
 
-from ..eval.protocol import evaluation_positions
-from ..features.cache import FeatureCache
-from ..sequence import ObjectSequence, collate
-from .tracks import (
+from ..data.tracks import (
     MIN_KEYPOINTS,
     ObjectTrack,
     SampleDataset,
@@ -22,9 +20,14 @@ from .tracks import (
     frame_samples,
     sequence_samples,
 )
-from .video import VideoDataset
+from ..data.video import VideoDataset
+from ..eval.protocol import evaluation_positions
+from ..features.cache import FeatureCache
+from ..sequence import ObjectSequence, collate
 
 log = logging.getLogger(__name__)
+
+SAMPLES = ("frames", "sequences")
 
 
 def evaluation_items(tracks: list[ObjectTrack], seq_len: int | None = None) -> list[ObjectSequence]:
@@ -62,7 +65,8 @@ class VideoObjectDataModule(L.LightningDataModule):
         eval_batch_size: Evaluation items per batch.
         num_workers: DataLoader workers.
         seed: Seed of the training batch order.
-        sample: ``"frames"`` (stage 1) or ``"sequences"`` (stage 2); train.py switches it between the stages.
+        sample: ``"frames"`` (stage 1) or ``"sequences"`` (stage 2): what the training loader draws; `sampling`
+            gives a view with the other mode.
         bad_frames: What extraction does with an unreadable frame image (`FeatureCache`): ``"error"`` or ``"skip"``.
     """
 
@@ -106,6 +110,15 @@ class VideoObjectDataModule(L.LightningDataModule):
         self.sample = sample
         self._datasets: dict[str, VideoDataset] = {}
         self.tracks: dict[str, list[ObjectTrack]] = {}
+
+    def sampling(self, sample: str) -> VideoObjectDataModule:
+        """This DataModule with a training loader that draws ``sample`` (``"frames"``: stage 1, ``"sequences"``:
+        stage 2): a shallow copy sharing the readers and the tracks built so far."""
+        if sample not in SAMPLES:
+            raise ValueError(f"sample must be one of {SAMPLES}, got {sample!r}")
+        view = copy.copy(self)
+        view.sample = sample
+        return view
 
     def has_split(self, split: str) -> bool:
         return self.split_factories.get(split) is not None
