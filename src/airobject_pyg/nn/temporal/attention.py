@@ -53,16 +53,7 @@ class AttentionTCN(TemporalEncoder):
         self.attn._reset_parameters()
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Encode every sequence of ``batch``.
-
-        Args:
-            feats: Node features of the batch's nodes.
-            batch: A `Batch` of `ObjectSequence` objects.
-            frame_descriptors: Ignored.
-
-        Returns:
-            One unit descriptor per sequence ``[B, D_o]``.
-        """
+        """Self-attention over each sequence's nodes, then the TCN (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         size = num_sequences(batch)
         dense, mask = to_dense_batch(self.down(feats.x_s), batch.batch, batch_size=size)

@@ -48,7 +48,7 @@ def check_frame_tensor(x: Tensor | None, name: str, batch: Batch, dim: int, owne
 class TemporalEncoder(nn.Module):
     """Base of the temporal encoders: one unit descriptor per sequence from the nodes of all its frames.
 
-    Subclasses implement ``forward(feats, batch, frame_descriptors=None) -> [B, out_dim]``.
+    Subclasses implement `forward`, whose contract is written once, here.
 
     Attributes:
         uses_frame_descriptors: True when ``forward`` needs ``frame_descriptors`` ``[F, D_o]``, the unit
@@ -65,6 +65,26 @@ class TemporalEncoder(nn.Module):
             raise ValueError(f"{type(self).__name__}: d_o must be >= 1, got {d_o}")
         self.d_o = d_o
         self.out_dim = out_dim
+
+    def forward(self, feats: NodeFeatures | None, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
+        """One unit descriptor per sequence of ``batch``.
+
+        Args:
+            feats: The frozen graph encoder's node features of the batch's nodes, ``x_s`` and ``x_l`` ``[N, D_o]``
+                (None for frame models without nodes, e.g. NetVLAD, whose encoders read only the frame
+                descriptors).
+            batch: A `Batch` of `ObjectSequence` objects (`airobject_pyg.sequence.collate`): ``batch.batch``
+                maps nodes to sequences, ``batch.frame`` nodes to the batch's frames.
+            frame_descriptors: The stage-1 unit descriptor of every frame of the batch ``[F, D]``, for encoders
+                with ``uses_frame_descriptors``; the others ignore it.
+
+        Returns:
+            ``[B, out_dim]``, unit rows, one per sequence in batch order.
+
+        Raises:
+            ValueError: An input has the wrong shape or is missing (`check_inputs`; the message names it).
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not implement forward")
 
     def check_inputs(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None) -> None:
         """Validate the common arguments of ``forward`` (shapes named in the error)."""

@@ -44,16 +44,7 @@ class SLP(TemporalEncoder):
         return F.normalize(scatter(hidden, sequence, dim=0, dim_size=num_sequences, reduce="mean"), dim=1)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Encode every sequence of ``batch``.
-
-        Args:
-            feats: Node features of the batch's nodes.
-            batch: A `Batch` of `ObjectSequence` objects.
-            frame_descriptors: Ignored.
-
-        Returns:
-            One unit descriptor per sequence ``[B, D_o]``.
-        """
+        """Per frame the 2D head's form (sum of ``x_s``, Linear+ReLU), then the mean, L2 (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         per_frame = scatter(feats.x_s, batch.frame, dim=0, dim_size=total_frames(batch), reduce="sum")
         hidden = torch.relu(self.lin(per_frame))
@@ -89,16 +80,7 @@ class MeanOfFrames(TemporalEncoder):
         return F.normalize(mean, dim=1)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Average the frame descriptors of every sequence.
-
-        Args:
-            feats: Node features of the batch's nodes (only their shapes are checked).
-            batch: A `Batch` of `ObjectSequence` objects.
-            frame_descriptors: Unit 2D-baseline descriptor of every frame of the batch.
-
-        Returns:
-            One unit descriptor per sequence ``[B, D_o]``.
-        """
+        """Average the frame descriptors of every sequence (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         mean = scatter(frame_descriptors, frame_to_sequence(batch), dim=0, dim_size=num_sequences(batch), reduce="mean")
         return F.normalize(mean, dim=1)
@@ -130,16 +112,8 @@ class ConcatSLPSeqNet(TemporalEncoder):
         self.seqnet = SeqNet(d_o, seqnet_dim, kernel=seq_kernel)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Encode every sequence of ``batch``.
-
-        Args:
-            feats: Node features of the batch's nodes.
-            batch: A `Batch` of `ObjectSequence` objects.
-            frame_descriptors: Unit 2D-baseline descriptor of every frame of the batch.
-
-        Returns:
-            One unit descriptor per sequence ``[B, D_o + seqnet_dim]``.
-        """
+        """The SLP descriptor and SeqNet over the frame descriptors, concatenated, L2: ``[B, D_o + seqnet_dim]``
+        (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         slp = self.slp(feats, batch)
         seq = self.seqnet(frame_descriptors, torch.as_tensor(batch.num_frames, device=frame_descriptors.device))

@@ -101,16 +101,7 @@ class TemporalGAT(TemporalEncoder):
         self.tcn = TCN(d_o)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Encode every sequence of ``batch``.
-
-        Args:
-            feats: Node features of the batch's nodes.
-            batch: A `Batch` of `ObjectSequence` objects.
-            frame_descriptors: Ignored.
-
-        Returns:
-            One unit descriptor per sequence ``[B, D_o]``.
-        """
+        """A graph attention layer over the temporal node graph, then the TCN (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         knn = temporal_knn_edges(feats.x_l, batch.batch, batch.frame, self.k)
         edge_index = torch.cat([batch.edge_index, knn], dim=1)

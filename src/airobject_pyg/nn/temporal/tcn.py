@@ -76,16 +76,7 @@ class TCN(TemporalEncoder):
         return F.normalize(F.linear(mean, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Encode every sequence of ``batch``.
-
-        Args:
-            feats: Node features of the batch's nodes.
-            batch: A `Batch` of `ObjectSequence` objects.
-            frame_descriptors: Ignored (``uses_frame_descriptors`` is False).
-
-        Returns:
-            One unit descriptor per sequence ``[B, D_o]``.
-        """
+        """The mean of each sequence's ``x_s``, one Linear, L2 (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         return self.pool(feats.x_s, batch.batch, num_sequences(batch))
 
@@ -113,16 +104,7 @@ class UniqueFeaturesTCN(TemporalEncoder):
         self.tcn = TCN(d_o)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Merge each sequence's nodes by dominant location, then pool them with the TCN.
-
-        Args:
-            feats: Node features of the batch's nodes.
-            batch: A `Batch` of `ObjectSequence` objects.
-            frame_descriptors: Ignored.
-
-        Returns:
-            One unit descriptor per sequence ``[B, D_o]``.
-        """
+        """Merge each sequence's nodes by dominant location, then the TCN (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         key = batch.batch * self.d_o + feats.x_l.argmax(dim=1)
         unique_key, inverse = torch.unique(key, return_inverse=True)
