@@ -123,7 +123,7 @@ def build_batch(objs: list) -> tuple[Batch, str]:
 
 
 class PooledTCN(nn.Module):
-    """The TCN in its pooled form (DESIGN.md 1.6): mean of ``x_s`` per sequence, one Linear, L2."""
+    """The TCN in its pooled form (docs/METHOD.md 1.6): mean of ``x_s`` per sequence, one Linear, L2."""
 
     def __init__(self, d_o: int) -> None:
         super().__init__()

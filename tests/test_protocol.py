@@ -55,7 +55,7 @@ def make_dataset(seed: int):
 
 
 def reference_protocol(data, seq_len, negatives, thresholds):
-    """The protocol as DESIGN.md 3 words it, written independently: one descriptor = normalised mean of frames."""
+    """The protocol as docs/METHOD.md 3 words it, written independently: one descriptor = normalised mean of frames."""
 
     def describe(frames):
         mean = frames.mean(axis=0)

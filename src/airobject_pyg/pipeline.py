@@ -178,7 +178,7 @@ def fit_stage2(
 def evaluate(
     cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, split: str = "test"
 ) -> dict:
-    """Every method of a trained module on a split, per evaluation sequence length (DESIGN.md 3)."""
+    """Every method of a trained module on a split, per evaluation sequence length (docs/METHOD.md 3)."""
     module.eval()
     describer = module.describer.for_inference()
     device = next(module.parameters()).device

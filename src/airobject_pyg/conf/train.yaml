@@ -25,7 +25,7 @@ provenance:
 # Print the composed config at start.
 print_config: true
 
-# Stage 1: the frame model on single frames (DESIGN.md 2).
+# Stage 1: the frame model on single frames (docs/METHOD.md 2).
 stage1:
   # A stage-1 checkpoint to start from instead of training stage 1 (e.g. from an earlier run).
   checkpoint: null

@@ -13,7 +13,7 @@ from torch_geometric.data import Data
 from ..sequence import ObjectSequence, make_sequence
 
 MIN_KEYPOINTS = 3
-"""An object's frame is valid when at least this many keypoints fall inside its mask (DESIGN.md 3)."""
+"""An object's frame is valid when at least this many keypoints fall inside its mask (docs/METHOD.md 3)."""
 
 
 @dataclass

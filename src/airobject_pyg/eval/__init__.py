@@ -1,4 +1,4 @@
-"""The evaluation protocol (DESIGN.md section 3), its PR metric, results files and PR-curve plots."""
+"""The evaluation protocol (docs/METHOD.md 3), its PR metric, results files and PR-curve plots."""
 
 from airobject_pyg.eval.metrics import DECIMALS, THRESHOLDS, PRCounts, PRMetric, pr_counts, pr_summary
 from airobject_pyg.eval.plots import plot_pr_curves, plot_pr_panels

@@ -1,4 +1,4 @@
-"""Precision-recall over 51 similarity thresholds, as the AirObject authors compute it (DESIGN.md section 3).
+"""Precision-recall over 51 similarity thresholds, as the AirObject authors compute it (docs/METHOD.md 3).
 
 A query-reference pair is a *match* at threshold ``rho`` when its score, rounded to 4 decimals, is strictly greater
 than ``rho``; it is a *true positive* when it matches and is a ground-truth pair. Counts are summed over all videos
@@ -181,7 +181,7 @@ class PRMetric(Metric):
     This is not torchmetrics' ``AveragePrecision``/``BinaryPrecisionRecallCurve``: those step-integrate precision
     over every distinct score with ``score >= threshold``, and squash scores outside [0, 1] with a sigmoid; the
     paper's number is the trapezoid over 51 fixed thresholds with ``score > rho`` on scores rounded to 4 decimals,
-    a different value (DESIGN.md 3), so it is computed here.
+    a different value (docs/METHOD.md 3), so it is computed here.
 
     Args:
         thresholds: Strictly increasing thresholds ``[T]``; defaults to `THRESHOLDS`.

@@ -1,4 +1,4 @@
-"""The evaluation protocol of the paper (section 4.3) as the authors' code computes it (DESIGN.md section 3).
+"""The evaluation protocol of the paper (section 4.3) as the authors' code computes it (docs/METHOD.md 3).
 
 Per video, per object, the object's valid frames (enough keypoints inside its mask, see below) in time
 order; ``split = n // 2``; objects with ``split < 2`` are skipped; the first ``split`` frames are the query, the

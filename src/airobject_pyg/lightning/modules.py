@@ -1,4 +1,4 @@
-"""The two training stages of DESIGN.md 2 as LightningModules.
+"""The two training stages of docs/METHOD.md 2 as LightningModules.
 
 Both take their networks as resolved Hydra configs (plain dicts) and build them inside, so that a checkpoint
 carries everything needed to rebuild the model: `SequenceModule.load_from_checkpoint(path)` just works.

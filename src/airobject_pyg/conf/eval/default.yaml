@@ -1,4 +1,4 @@
-# The paper's protocol (DESIGN.md 3): query = first half of an object's valid frames, reference = second half.
+# The paper's protocol (docs/METHOD.md 3): query = first half of an object's valid frames, reference = second half.
 # within_video: negatives are the other objects of the same video (the paper); cross_video: every object of the set.
 negatives: within_video
 # Frames per descriptor: null = one descriptor per half; a list runs the sequence-length ablation (paper Table 3),

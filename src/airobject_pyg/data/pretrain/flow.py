@@ -1,4 +1,4 @@
-"""Temporal pseudo-objects: regions followed through neighbouring frames by dense optical flow (DESIGN.md 6).
+"""Temporal pseudo-objects: regions followed through neighbouring frames by dense optical flow (docs/METHOD.md 5).
 
 Each region mask of the first frame is carried to the next frame through OpenCV's Farneback flow computed backwards
 (from frame t to frame t-1: for every pixel of frame t, where it was in frame t-1), so the warped mask is a plain

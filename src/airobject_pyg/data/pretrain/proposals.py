@@ -1,4 +1,4 @@
-"""Region proposals for unlabelled frames: textured grid cells as pseudo-objects (DESIGN.md 6).
+"""Region proposals for unlabelled frames: textured grid cells as pseudo-objects (docs/METHOD.md 5).
 
 A frame is cut into a ``rows x cols`` grid; each cell proposes a random sub-rectangle of itself (60-100% of each
 side, so regions differ in shape and never overlap), kept when it holds at least ``min_corners`` Shi-Tomasi

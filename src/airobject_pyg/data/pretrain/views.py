@@ -1,4 +1,4 @@
-"""Random views of one real image: a homography, photometric changes and a partial occlusion (DESIGN.md 6).
+"""Random views of one real image: a homography, photometric changes and a partial occlusion (docs/METHOD.md 5).
 
 A view warps the image and every region mask with the same matrix (masks by nearest neighbour), so the masks of a
 view are exactly where the regions went; keypoints are extracted afresh on each view, so an object's graph changes

@@ -17,7 +17,7 @@ class TCN(TemporalEncoder):
 
     A kernel-1 convolution is the same affine map ``W x + b`` at every node, so the mean over nodes commutes with
     it: ``mean_i(W x_i + b) == W mean_i(x_i) + b``. The module therefore averages ``x_s`` over each sequence's
-    nodes first and applies the map once per sequence (DESIGN.md 1.6), the same function at a fraction of the
+    nodes first and applies the map once per sequence (docs/METHOD.md 1.6), the same function at a fraction of the
     cost. Nodes of every frame count, so frames with more keypoints weigh more. The weights are kept as an
     ``nn.Conv1d(d_o, d_o, 1)`` (``conv.weight [D_o, D_o, 1]``, ``conv.bias [D_o]``), so a state dict of the
     authors' per-node convolution loads unchanged.
