@@ -127,6 +127,14 @@ def windows(
     return [list(range(s, s + span, step)) for s in range(start, end - span + 1, stride)]
 
 
+def process_group() -> tuple[int, int]:
+    """``(rank, world size)`` of the ``torch.distributed`` process group, ``(0, 1)`` without one."""
+    dist = torch.distributed
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
 @dataclass(frozen=True)
 class Sample:
     """A training sample: positions of one track's frames."""
@@ -247,17 +255,11 @@ class VideoBatchSampler(Sampler[list[int]]):
 
     @property
     def num_replicas(self) -> int:
-        if self._num_replicas is not None:
-            return self._num_replicas
-        dist = torch.distributed
-        return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
+        return self._num_replicas if self._num_replicas is not None else process_group()[1]
 
     @property
     def rank(self) -> int:
-        if self._rank is not None:
-            return self._rank
-        dist = torch.distributed
-        return dist.get_rank() if dist.is_available() and dist.is_initialized() else 0
+        return self._rank if self._rank is not None else process_group()[0]
 
     def set_epoch(self, epoch: int) -> None:
         """Make the next ``iter()`` give epoch ``epoch``'s batches."""

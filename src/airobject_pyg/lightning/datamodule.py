@@ -18,6 +18,7 @@ from ..data.tracks import (
     VideoBatchSampler,
     build_tracks,
     frame_samples,
+    process_group,
     sequence_samples,
 )
 from ..data.video import VideoDataset
@@ -204,9 +205,9 @@ class VideoObjectDataModule(L.LightningDataModule):
                 f"valid frames (2 per half), and none of its {len(tracks)} objects has them (the longest has "
                 f"{longest}; a frame is valid with at least {self.min_keypoints} keypoints inside the mask)"
             )
-        dist = torch.distributed
-        if shard and dist.is_available() and dist.is_initialized():
-            items = items[dist.get_rank() :: dist.get_world_size()]
+        if shard:
+            rank, world = process_group()
+            items = items[rank::world]
         return DataLoader(items, batch_size=self.eval_batch_size, shuffle=False, collate_fn=collate)
 
     def val_dataloader(self) -> DataLoader:
