@@ -1,1 +1,1 @@
-"""Video-object datasets, object sequences and the Lightning DataModule."""
+"""Video-object datasets (readers, the built-in synthetic data, pre-training data) and object tracks."""
