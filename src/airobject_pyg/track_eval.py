@@ -1,0 +1,104 @@
+"""`python -m airobject_pyg.track_eval --checkpoint <ckpt> --val <DAVIS root> --val-split <file> --test <DAVIS root>`
+
+Compares association methods with TrackEval on real video (`airobject_pyg.tracking.evaluation`): mask IoU only,
+single-frame AirObject descriptors, the 3D baseline, streaming temporal AirObject, and temporal + IoU gating.
+Each method's threshold (and the gate's weight) is chosen on the validation videos (revisit protocol, best HOTA);
+the test videos are then scored once per protocol. Writes ``tracking.json`` and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import itertools
+import logging
+import time
+from pathlib import Path
+
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from airobject_pyg.data.davis import DavisDataset
+from airobject_pyg.pipeline import load_checkpoint
+from airobject_pyg.tracking import StreamingDescriber, Tracker
+from airobject_pyg.tracking.evaluation import ObservationCache, davis_frames, evaluate_tracker, protocol_sequences
+from airobject_pyg.tracking.video_io import write_json
+
+log = logging.getLogger("airobject_pyg.track_eval")
+
+# method name -> (tracker method, iou weights to try); thresholds are tried for each.
+METHODS = {
+    "iou": ("iou", [0.0]),
+    "single_frame": ("single_frame", [0.0]),
+    "mean_of_frames": ("mean_of_frames", [0.0]),
+    "temporal": ("temporal", [0.0]),
+    "temporal+iou": ("temporal", [0.25, 0.5]),
+}
+THRESHOLDS = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--val", required=True, help="DAVIS-layout root of the validation videos")
+    parser.add_argument("--val-split", default=None, help="file of validation video names (default: all)")
+    parser.add_argument("--test", required=True, help="DAVIS-layout root of the test videos")
+    parser.add_argument("--segments", type=int, default=3, help="parts per video in the revisit protocol")
+    parser.add_argument("--out", default="tracking_eval", help="output folder")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+
+    module, features, graph = load_checkpoint(OmegaConf.create({"checkpoint": args.checkpoint}))
+    module.eval()
+    fast = getattr(module.frame_model, "for_inference", None)
+    frame_model = fast() if fast is not None else module.frame_model
+    describer = StreamingDescriber(frame_model, getattr(module, "temporal", None))
+    backend, builder = instantiate(features["backend"]), instantiate(graph)
+    cache = ObservationCache(Tracker(describer, backend, builder))  # frame-model outputs, shared by every run
+
+    val_videos = davis_frames(DavisDataset(args.val, videos=args.val_split))
+    test_videos = davis_frames(DavisDataset(args.test))
+    val = protocol_sequences(val_videos, "revisit", args.segments)
+    results: dict = {"checkpoint": args.checkpoint, "val": sorted(val_videos), "test": sorted(test_videos)}
+    for name, (method, weights) in METHODS.items():
+        start = time.perf_counter()
+        makers = {
+            (threshold, weight): functools.partial(
+                Tracker, describer, backend, builder, method=method, threshold=threshold, iou_weight=weight
+            )
+            for threshold, weight in itertools.product(THRESHOLDS, weights)
+        }
+        scored = {key: evaluate_tracker(make, val, cache) for key, make in makers.items()}
+        best = max(scored, key=lambda key: scored[key]["HOTA"])
+        row = {"chosen_on_val": {"threshold": best[0], "iou_weight": best[1]}, "val_revisit": scored[best]}
+        for protocol in ("continuous", "revisit"):
+            sequences = protocol_sequences(test_videos, protocol, args.segments)
+            row[f"test_{protocol}"] = evaluate_tracker(makers[best], sequences, cache)
+        results[name] = row
+        log.info("%s: %s (%.0f s)", name, row, time.perf_counter() - start)
+    out = Path(args.out)
+    write_json(out / "tracking.json", results)
+    print(table(results))
+    return results
+
+
+def table(results: dict) -> str:
+    """The comparison as a markdown table."""
+    lines = [
+        "| method | threshold / IoU weight (val) | val revisit HOTA | test continuous HOTA / AssA / IDF1 "
+        "| test revisit HOTA / AssA / IDF1 | identities (test revisit / objects) |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for name in METHODS:
+        r = results[name]
+        c, v = r["test_continuous"], r["test_revisit"]
+        lines.append(
+            f"| {name} | {r['chosen_on_val']['threshold']} / {r['chosen_on_val']['iou_weight']} "
+            f"| {r['val_revisit']['HOTA']:.1f} | {c['HOTA']:.1f} / {c['AssA']:.1f} / {c['IDF1']:.1f} "
+            f"| {v['HOTA']:.1f} / {v['AssA']:.1f} / {v['IDF1']:.1f} | {v['identities']} / {v['objects']} |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
