@@ -103,8 +103,8 @@ def trackeval_scores(gt_ids, gt_masks, tracker_ids, tracker_masks) -> dict[str, 
         "num_gt_dets": sum(len(x) for x in data["gt_ids"]),
         "num_tracker_dets": sum(len(x) for x in data["tracker_ids"]),
     }
-    hota = HOTA().eval_sequence(data)
-    identity = Identity().eval_sequence(data)
+    hota = HOTA({"PRINT_CONFIG": False}).eval_sequence(data)
+    identity = Identity({"PRINT_CONFIG": False}).eval_sequence(data)
     return {
         "HOTA": 100 * float(np.mean(hota["HOTA"])),
         "AssA": 100 * float(np.mean(hota["AssA"])),

@@ -1,0 +1,278 @@
+"""Tracking: streaming descriptors equal the batch encoder, the assignment keeps rows and columns, objects are
+re-identified after an absence, the inputs and outputs, the object memory, TrackEval scores, the commands."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from conftest import SMALL_MODEL, compose_config
+from PIL import Image
+from test_encoder import delaunay_graph, randomise
+from test_reliability_data import davis_layout
+
+from airobject_pyg import track, train
+from airobject_pyg.data.davis import DavisDataset, read_annotation
+from airobject_pyg.nn.encoder import GraphEncoder
+from airobject_pyg.nn.frame_models import AirCode
+from airobject_pyg.nn.heads import FrameHead
+from airobject_pyg.nn.temporal import TCN, AttentionTCN, MeanOfFrames
+from airobject_pyg.sequence import collate, make_sequence
+from airobject_pyg.tracking import FrameObservation, ObjectState, StreamingDescriber, Tracker, mask_iou
+from airobject_pyg.tracking.evaluation import (
+    GroundTruthFrame,
+    davis_frames,
+    hidden_ids,
+    protocol_sequences,
+    trackeval_scores,
+)
+from airobject_pyg.tracking.memory import MemoryFolderError, ObjectMemory
+from airobject_pyg.tracking.video_io import AnnotatedVideo, read_masks, write_ids
+
+D_P, D_O = 8, 32
+
+
+def small_model(temporal):
+    encoder = GraphEncoder(D_P, d_m=16, d_o=D_O, hidden=16)
+    frame_model = randomise(AirCode(encoder, FrameHead(D_O)), seed=3).eval()
+    return frame_model, randomise(temporal, seed=4).eval()
+
+
+@pytest.mark.parametrize("temporal", ["tcn", "mean_of_frames", "single_frame", "attention_tcn"])
+def test_streaming_descriptor_equals_the_batch_encoder(temporal):
+    encoders = {
+        "tcn": TCN(D_O),
+        "mean_of_frames": MeanOfFrames(D_O),
+        "attention_tcn": AttentionTCN(D_O, heads=2, attn_dim=16),
+    }
+    frame_model, encoder = small_model(encoders.get(temporal, TCN(D_O)))
+    method = temporal if temporal in ("single_frame", "mean_of_frames") else "temporal"
+    window = 3
+    describer = StreamingDescriber(frame_model, encoder, method, window=window)
+    rng = np.random.default_rng(0)
+    graphs = [delaunay_graph(rng, int(rng.integers(5, 30))) for _ in range(7)]
+    state = ObjectState()
+    for g in graphs:
+        (obs,) = describer.observe([g])
+        state.add(obs, window)
+        assert state.sum_x.shape == (D_O,) and len(state.window) <= window  # bounded, whatever it has seen
+    streamed = describer.describe([state])[0]
+    seen = graphs[-window:] if temporal == "attention_tcn" else graphs  # not exact: its last `window` frames
+    with torch.no_grad():
+        batch = collate([make_sequence(seen, obj=0, video=0)])
+        out = frame_model(batch)
+        single = temporal == "single_frame"
+        expected = out.descriptors[-1] if single else encoder(out.nodes, batch, out.descriptors)[0]
+    torch.testing.assert_close(streamed, expected, atol=1e-5, rtol=1e-4)
+    assert describer.exact == (temporal != "attention_tcn")
+
+
+class UnitDescriber:
+    """A stand-in describer: an object's descriptor is its last observed vector."""
+
+    window = 1
+    method = "single_frame"
+
+    def describe(self, states):
+        return torch.stack([s.last_descriptor for s in states])
+
+
+def obs(vector) -> FrameObservation:
+    return FrameObservation(
+        graph=None, sum_x=None, count=1, descriptor=F.normalize(torch.tensor(vector).float(), dim=0)
+    )
+
+
+def box_mask(x0: int, y0: int = 2, size: int = 6, shape=(20, 40)) -> np.ndarray:
+    mask = np.zeros(shape, bool)
+    mask[y0 : y0 + size, x0 : x0 + size] = True
+    return mask
+
+
+E = np.eye(4)
+
+
+def test_the_assignment_pairs_rows_with_columns_and_reidentifies_after_an_absence():
+    tracker = Tracker(UnitDescriber(), None, None, method="single_frame", threshold=0.9)
+    assert tracker.assign([box_mask(0), box_mask(10)], [obs(E[0]), obs(E[1])]) == [1, 2]
+    # More objects than known ones, in another order: the authors' code (columns only) pairs them wrongly.
+    assert tracker.assign([box_mask(20), box_mask(10), box_mask(0)], [obs(E[2]), obs(E[1]), obs(E[0])]) == [3, 2, 1]
+    assert tracker.assign([box_mask(0)], [obs(E[0])]) == [1]  # objects 2 and 3 leave
+    assert tracker.assign([box_mask(30), box_mask(1)], [obs(E[1]), obs(E[3])]) == [2, 4]  # 2 comes back elsewhere
+    assert tracker.stats.identities == 4 and tracker.summary()["2"]["frames"] == [0, 1, 3]
+
+
+def test_iou_gating_and_the_iou_baseline():
+    same = [obs(E[0]), obs(E[0])]
+    gated = Tracker(UnitDescriber(), None, None, method="single_frame", threshold=0.5, iou_weight=0.5)
+    assert gated.assign([box_mask(0), box_mask(20)], same) == [1, 2]
+    assert gated.assign([box_mask(21), box_mask(1)], same) == [2, 1]  # same descriptors: the overlap decides
+    iou = Tracker(None, None, None, method="iou", threshold=0.3)
+    assert iou.assign([box_mask(0), box_mask(20)], [None, None]) == [1, 2]
+    assert iou.assign([box_mask(21), box_mask(1), box_mask(10)], [None] * 3) == [2, 1, 3]
+    untracked = Tracker(UnitDescriber(), None, None, method="single_frame", threshold=0.5)
+    assert untracked.assign([box_mask(0)], [None]) == [0] and untracked.stats.untracked == 1
+    with pytest.raises(ValueError, match="method must be one of"):
+        Tracker(None, None, None, method="nearest")
+
+
+def test_mask_iou_known_answers():
+    a, b = box_mask(0), box_mask(3)  # 6x6 boxes overlapping 6x3
+    np.testing.assert_allclose(mask_iou([a, b], [a, b]), [[1, 18 / 54], [18 / 54, 1]])
+    assert mask_iou([a], [np.ones((5, 5), bool)]).tolist() == [[0.0]]  # another video's size
+    assert mask_iou([], [a]).shape == (0, 1)
+
+
+def test_mask_inputs_png_npz_and_ids_out(tmp_path):
+    root = davis_layout(tmp_path / "davis", videos=("v",), frames=3, objects=2)
+    frames = sorted((root / "JPEGImages" / "v").glob("*.jpg"))
+    palette = list(read_masks(root / "Annotations" / "v", frames))
+    assert [len(m) for m in palette] == [2, 2, 2]
+    per_file = tmp_path / "per_file"
+    per_file.mkdir()
+    for t, masks in enumerate(palette):
+        for k, m in enumerate(masks):
+            Image.fromarray(m.astype(np.uint8) * 255).save(per_file / f"{t:05d}_{k}.png")
+    (per_file / f"{1:05d}_0.png").unlink()
+    assert [len(m) for m in read_masks(per_file, frames)] == [2, 1, 2]
+    stack = np.zeros((3, 2, *palette[0][0].shape), bool)
+    stack[0, 0], stack[2, 1] = palette[0][0], palette[2][1]
+    np.savez(tmp_path / "m.npz", masks=stack)
+    assert [len(m) for m in read_masks(tmp_path / "m.npz", frames)] == [1, 0, 1]
+    write_ids(tmp_path / "ids.png", palette[0], [7, 3], palette[0][0].shape)
+    labels = read_annotation(tmp_path / "ids.png")
+    assert set(np.unique(labels)) == {0, 3, 7} and (labels == 7).sum() == palette[0][0].sum()
+    video = AnnotatedVideo(tmp_path / "out.mp4", palette[0][0].shape)
+    for path, masks in zip(frames, palette):
+        video.add(cv2.imread(str(path)), masks, [1, 2])
+    video.close()
+    capture = cv2.VideoCapture(str(tmp_path / "out.mp4"))
+    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
+
+
+@pytest.mark.parametrize("index", ["exact", "faiss"])
+def test_memory_queries_save_and_load(tmp_path, index):
+    if index == "faiss":
+        pytest.importorskip("faiss", reason="faiss-cpu is not installed: pip install -e '.[tracking]'")
+    rng = np.random.default_rng(0)
+    desc = rng.normal(size=(50, 16)).astype(np.float32)
+    memory = ObjectMemory(16, index)
+    keys = memory.add(desc, [{"video": "v", "id": i} for i in range(50)])
+    assert keys == list(range(50))
+    queries = desc[:5] + 0.01 * rng.normal(size=(5, 16)).astype(np.float32)
+    scores, found = memory.query(queries, k=3)
+    assert found[:, 0].tolist() == [0, 1, 2, 3, 4] and (np.diff(scores, axis=1) <= 1e-6).all()
+    exact = ObjectMemory(16)
+    exact.add(desc, memory.entries)
+    e_scores, e_found = exact.query(queries, k=3)
+    np.testing.assert_array_equal(found, e_found)
+    np.testing.assert_allclose(scores, e_scores, atol=1e-5)
+    memory.update(4, -desc[4], last_seen=9)
+    assert memory.query(desc[4], k=1)[1][0, 0] != 4 and memory.entries[4]["last_seen"] == 9
+    loaded = ObjectMemory.load(memory.save(tmp_path / "mem"), index)
+    np.testing.assert_array_equal(loaded.descriptors, memory.descriptors)
+    assert loaded.entries == memory.entries
+    (tmp_path / "mem" / "entries.json").write_text(json.dumps({"format": 1, "dim": 16, "count": 3, "entries": []}))
+    with pytest.raises(MemoryFolderError, match="lists 3 entries of dim 16"):
+        ObjectMemory.load(tmp_path / "mem")
+
+
+def needs_trackeval():
+    pytest.importorskip("trackeval", reason="TrackEval is not installed: pip install --no-deps trackeval==1.3.0")
+
+
+def test_trackeval_scores_known_answers():
+    needs_trackeval()
+    masks = [[box_mask(0), box_mask(20)] for _ in range(6)]
+    gt = [[1, 2]] * 6
+    perfect = trackeval_scores(gt, masks, [[5, 9]] * 6, masks)
+    assert perfect["HOTA"] == pytest.approx(100) and perfect["IDF1"] == pytest.approx(100)
+    swapped = trackeval_scores(gt, masks, [[5, 9]] * 3 + [[9, 5]] * 3, masks)
+    fragmented = trackeval_scores(gt, masks, [[2 * t + 1, 2 * t + 2] for t in range(6)], masks)
+    # AssA per matched detection: TPA / (TPA + FNA + FPA): 3 / 9 after a swap at half, 1 / 6 when every frame
+    # starts new identities.
+    assert swapped["AssA"] == pytest.approx(100 / 3) and fragmented["AssA"] == pytest.approx(100 / 6)
+    assert swapped["DetA"] == pytest.approx(100) and fragmented["identities"] == 12
+    untracked = trackeval_scores(gt, masks, [[5, 0]] * 6, masks)
+    assert untracked["DetA"] < 100
+
+
+def test_protocols_and_hidden_ids():
+    videos = {
+        name: [GroundTruthFrame(f"{name}{t}", [(i, box_mask(i))]) for t in range(10)] for i, name in enumerate("ab")
+    }
+    (revisit,) = protocol_sequences(videos, "revisit", segments=2)
+    kept = [[0, 1, 2, 3], [7, 8, 9]]  # 10 frames in 3 parts, the middle one (frames 4-6) a gap
+    assert [f.image for f in revisit] == [f"{v}{t}" for part in kept for v in "ab" for t in part]
+    assert len(protocol_sequences(videos, "continuous")) == 2
+    frames = [GroundTruthFrame("x", [(1, box_mask(0)), (2, box_mask(9)), (3, box_mask(20))])] * 20
+    orders = {tuple(ids) for ids, _ in hidden_ids(frames)}
+    assert len(orders) > 1  # the input order carries no identity
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory, tiny_home):
+    run = tmp_path_factory.mktemp("track_ckpt")
+    overrides = ["experiment=ablation_tcn", "data=synthetic_tiny", *SMALL_MODEL, "stage1.max_epochs=1"]
+    train.main(compose_config("train", [*overrides, "stage2.max_epochs=1"], run, tiny_home))
+    return run / "checkpoints" / "stage2" / "last.ckpt"
+
+
+def test_the_track_command_writes_ids_tracks_and_a_video(checkpoint, tmp_path, tiny_home):
+    root = davis_layout(tmp_path / "davis", videos=("v",), frames=4, objects=3)
+    overrides = [
+        f"checkpoint={checkpoint}",
+        f"video={root / 'JPEGImages' / 'v'}",
+        f"masks={root / 'Annotations' / 'v'}",
+        "threshold=0.3",
+        "iou_weight=0.5",
+    ]
+    record = track.main(compose_config("track", overrides, tmp_path / "out", tiny_home))
+    out = tmp_path / "out"
+    assert sorted(p.name for p in (out / "ids").iterdir()) == [f"{t:05d}.png" for t in range(4)]
+    assert json.loads((out / "tracks.json").read_text())["objects"] == json.loads(json.dumps(record["objects"]))
+    assert len(record["objects"]) == 3  # static boxes: each keeps its identity
+    labels = read_annotation(out / "ids" / "00003.png")
+    assert set(np.unique(labels)) == {0, 1, 2, 3}
+    assert (out / "tracks.mp4").stat().st_size > 0
+    with pytest.raises(ValueError, match="needs checkpoint"):
+        track.make_tracker(compose_config("track", [*overrides[1:], "checkpoint=null"], tmp_path / "o2", tiny_home))
+
+
+def test_streaming_tracker_on_real_frames_through_the_checkpoint(checkpoint, tmp_path, tiny_home):
+    root = davis_layout(tmp_path / "davis", videos=("v",), frames=3, objects=2)
+    cfg = compose_config("track", [f"checkpoint={checkpoint}", "video=x", "masks=y"], tmp_path / "o", tiny_home)
+    tracker = track.make_tracker(cfg)
+    assert isinstance(tracker.describer.temporal, TCN) and tracker.describer.exact
+    videos = davis_frames(DavisDataset(root))
+    assert len(videos["v"]) == 3 and [len(f.objects) for f in videos["v"]] == [2, 2, 2]
+    ids = [tracker.step(cv2.imread(str(f.image), cv2.IMREAD_GRAYSCALE), [m for _, m in f.objects]) for f in videos["v"]]
+    assert ids[0] == [1, 2] and all(len(set(i)) == 2 for i in ids)
+
+
+def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path):
+    needs_trackeval()
+    from airobject_pyg import memory, track_eval
+
+    val = davis_layout(tmp_path / "val", videos=("a", "b"), frames=6, objects=1)
+    test = davis_layout(tmp_path / "test", videos=("c", "d"), frames=6, objects=2)
+    out = tmp_path / "eval"
+    results = track_eval.main(
+        ["--checkpoint", str(checkpoint), "--val", str(val), "--test", str(test), "--segments", "2", "--out", str(out)]
+    )
+    assert json.loads((out / "tracking.json").read_text())["iou"] == json.loads(json.dumps(results["iou"]))
+    for name in track_eval.METHODS:
+        assert 0 <= results[name]["test_revisit"]["HOTA"] <= 100
+    assert results["iou"]["test_continuous"]["HOTA"] == pytest.approx(100)  # static boxes: overlap suffices
+    assert "| temporal+iou |" in track_eval.table(results)
+
+    video, masks = str(test / "JPEGImages" / "c"), str(test / "Annotations" / "c")
+    common = ["--checkpoint", str(checkpoint), "--threshold", "0.3"]
+    built = memory.main(["build", *common, "--video", video, "--masks", masks, "--out", str(tmp_path / "mem")])
+    assert len(built) >= 2 and all(e["video"] == video for e in built.entries)
+    found = memory.main(["query", *common, "--memory", str(tmp_path / "mem"), "--video", video, "--masks", masks])
+    assert all(o["matches"][0]["score"] > 0.99 for o in found["objects"])  # each object finds itself first
