@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> object:
         p.add_argument("--video", action="append", required=True)
         p.add_argument("--masks", action="append", required=True)
         p.add_argument("--index", choices=["exact", "faiss"], default="exact")
-        p.add_argument("--threshold", type=float, default=0.7)
+        p.add_argument("--threshold", type=float, default=0.4)
         p.add_argument("--iou-weight", type=float, default=0.5)
         p.add_argument("--out", default=None)
     sub.choices["build"].set_defaults(func=build)

@@ -1,8 +1,8 @@
 """`python -m airobject_pyg.track_eval --checkpoint <ckpt> --val <DAVIS root> --val-split <file> --test <DAVIS root>`
 
 Compares association methods with TrackEval on real video (`airobject_pyg.tracking.evaluation`): mask IoU only,
-single-frame AirObject descriptors, the 3D baseline, streaming temporal AirObject, and temporal + IoU gating.
-Each method's threshold (and the gate's weight) is chosen on the validation videos (revisit protocol, best HOTA);
+the untrained floor (mean of the object's keypoint descriptors), single-frame AirObject descriptors, the 3D
+baseline, streaming temporal AirObject, and temporal + IoU gating. Each method's threshold (and the gate's weight) is chosen on the validation videos (revisit protocol, best HOTA);
 the test videos are then scored once per protocol. Writes ``tracking.json`` and prints a markdown table.
 """
 
@@ -29,6 +29,7 @@ log = logging.getLogger("airobject_pyg.track_eval")
 # method name -> (tracker method, iou weights to try); thresholds are tried for each.
 METHODS = {
     "iou": ("iou", [0.0]),
+    "floor": ("floor", [0.0]),
     "single_frame": ("single_frame", [0.0]),
     "mean_of_frames": ("mean_of_frames", [0.0]),
     "temporal": ("temporal", [0.0]),

@@ -12,12 +12,14 @@ video: ???
 # The instance masks: a folder of PNGs, an .npz [T, K, H, W] or a YouTube-VIS .json (airobject_pyg.tracking.video_io).
 masks: ???
 # temporal (streaming AirObject), single_frame (the 2D descriptor of each frame), mean_of_frames (3D baseline),
-# iou (mask IoU with each object's last mask: the classic baseline, no model).
+# floor (the mean of the object's keypoint descriptors, untrained), iou (mask IoU with each object's last mask:
+# the classic baseline, no model).
 method: temporal
-# Smallest assignment score that continues an identity; below it a new identity starts.
-threshold: 0.7
+# Smallest assignment score that continues an identity; below it a new identity starts. The defaults (0.4 with
+# iou_weight 0.5) are what track_eval chose on the DAVIS-2016 validation videos (README, Tracking).
+threshold: 0.4
 # Gating: score = (1 - iou_weight) * cosine + iou_weight * mask IoU with the object's last mask.
-iou_weight: 0.0
+iou_weight: 0.5
 # Frames kept per object for temporal encoders that cannot stream exactly (all but the TCN).
 window: 16
 min_keypoints: 3

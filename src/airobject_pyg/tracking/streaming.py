@@ -23,7 +23,7 @@ from torch_geometric.utils import scatter
 from airobject_pyg.nn.temporal import TCN, MeanOfFrames
 from airobject_pyg.sequence import collate, make_sequence, total_frames
 
-METHODS = ("temporal", "single_frame", "mean_of_frames")
+METHODS = ("temporal", "single_frame", "mean_of_frames", "floor")
 
 
 @dataclass
@@ -35,12 +35,14 @@ class FrameObservation:
         sum_x: ``[D_o]`` sum of its nodes' structural features ``x_s`` (None for frame models without nodes).
         count: Its node count.
         descriptor: ``[D]`` the frame model's unit descriptor (the 2D baseline).
+        keypoint_sum: ``[D_p]`` sum of its L2-normalised keypoint descriptors (the untrained floor's state).
     """
 
     graph: Data
     sum_x: Tensor | None
     count: int
     descriptor: Tensor
+    keypoint_sum: Tensor | None = None
 
 
 @dataclass
@@ -50,6 +52,7 @@ class ObjectState:
     sum_x: Tensor | None = None
     count: int = 0
     descriptor_sum: Tensor | None = None
+    keypoint_sum: Tensor | None = None
     last_descriptor: Tensor | None = None
     frames: int = 0
     window: deque = field(default_factory=deque)
@@ -62,6 +65,9 @@ class ObjectState:
         self.descriptor_sum = (
             obs.descriptor.clone() if self.descriptor_sum is None else self.descriptor_sum + obs.descriptor
         )
+        if obs.keypoint_sum is not None:
+            kp = self.keypoint_sum
+            self.keypoint_sum = obs.keypoint_sum.clone() if kp is None else kp + obs.keypoint_sum
         self.last_descriptor = obs.descriptor
         self.frames += 1
         self.window.append(obs.graph)
@@ -77,7 +83,8 @@ class StreamingDescriber:
         temporal: The stage-2 temporal encoder, or None (then only ``single_frame`` and ``mean_of_frames``).
         method: ``"temporal"`` (the temporal encoder: exact streaming for the TCN, a window of frames for the
             others), ``"single_frame"`` (the last frame's 2D descriptor, the authors' ``airobj_single_frame``) or
-            ``"mean_of_frames"`` (the 3D baseline).
+            ``"mean_of_frames"`` (the 3D baseline) or ``"floor"`` (the untrained floor: the mean of all the object's
+            L2-normalised keypoint descriptors, exact).
         window: Frames kept per object for temporal encoders that cannot stream exactly.
         device: Where the networks run.
     """
@@ -119,8 +126,9 @@ class StreamingDescriber:
         sums = None
         if out.nodes is not None:
             sums = scatter(out.nodes.x_s, batch.frame, dim=0, dim_size=frames, reduce="sum")
+        keypoints = scatter(F.normalize(batch.x.float(), dim=1), batch.frame, dim=0, dim_size=frames, reduce="sum")
         return [
-            FrameObservation(g, None if sums is None else sums[i], counts[i], out.descriptors[i].float())
+            FrameObservation(g, None if sums is None else sums[i], counts[i], out.descriptors[i].float(), keypoints[i])
             for i, g in enumerate(graphs)
         ]
 
@@ -131,6 +139,8 @@ class StreamingDescriber:
             raise ValueError("describe needs at least one object state")
         if self.method == "single_frame":
             return torch.stack([s.last_descriptor for s in states])
+        if self.method == "floor":
+            return F.normalize(torch.stack([s.keypoint_sum for s in states]), dim=1)
         if self.method == "mean_of_frames" or isinstance(self.temporal, MeanOfFrames):
             return F.normalize(torch.stack([s.descriptor_sum for s in states]), dim=1)
         if isinstance(self.temporal, TCN):

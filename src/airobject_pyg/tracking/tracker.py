@@ -25,7 +25,7 @@ from airobject_pyg.features.cache import object_points
 from airobject_pyg.graphs import ObjectGraphBuilder, mask_box
 from airobject_pyg.tracking.streaming import FrameObservation, ObjectState, StreamingDescriber
 
-TRACK_METHODS = ("temporal", "single_frame", "mean_of_frames", "iou")
+TRACK_METHODS = ("temporal", "single_frame", "mean_of_frames", "floor", "iou")
 
 
 def mask_iou(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
@@ -87,7 +87,8 @@ class Tracker:
         describer: Streaming descriptors of the trained model (`StreamingDescriber`); None for ``method="iou"``.
         backend: The keypoint backend the model was trained on.
         builder: The object graph builder it was trained with.
-        method: ``"temporal"``, ``"single_frame"``, ``"mean_of_frames"`` (the describer's method is set to it) or
+        method: ``"temporal"``, ``"single_frame"``, ``"mean_of_frames"``, ``"floor"`` (the describer's method is
+            set to it) or
             ``"iou"`` (mask IoU with each object's last mask only).
         threshold: Smallest assignment score that continues an identity; below it a new identity starts.
         iou_weight: Gating: the score is ``(1 - iou_weight) * cosine + iou_weight * IoU``.
