@@ -276,3 +276,15 @@ def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path):
     assert len(built) >= 2 and all(e["video"] == video for e in built.entries)
     found = memory.main(["query", *common, "--memory", str(tmp_path / "mem"), "--video", video, "--masks", masks])
     assert all(o["matches"][0]["score"] > 0.99 for o in found["objects"])  # each object finds itself first
+
+
+def test_the_floor_streams_the_mean_of_all_keypoint_descriptors():
+    frame_model, encoder = small_model(TCN(D_O))
+    describer = StreamingDescriber(frame_model, encoder, "floor")
+    rng = np.random.default_rng(1)
+    graphs = [delaunay_graph(rng, int(rng.integers(5, 30))) for _ in range(5)]
+    state = ObjectState()
+    for g in graphs:
+        state.add(describer.observe([g])[0], describer.window)
+    expected = F.normalize(F.normalize(torch.cat([g.x for g in graphs]), dim=1).mean(0), dim=0)
+    torch.testing.assert_close(describer.describe([state])[0], expected, atol=1e-6, rtol=1e-5)

@@ -2,8 +2,9 @@
 
 Compares association methods with TrackEval on real video (`airobject_pyg.tracking.evaluation`): mask IoU only,
 the untrained floor (mean of the object's keypoint descriptors), single-frame AirObject descriptors, the 3D
-baseline, streaming temporal AirObject, and temporal + IoU gating. Each method's threshold (and the gate's weight) is chosen on the validation videos (revisit protocol, best HOTA);
-the test videos are then scored once per protocol. Writes ``tracking.json`` and prints a markdown table.
+baseline, streaming temporal AirObject, and temporal + IoU gating. Each method's threshold (and the gate's weight)
+is chosen on the validation videos (revisit protocol, best HOTA); the test videos are then scored once per
+protocol. Writes ``tracking.json`` and prints a markdown table.
 """
 
 from __future__ import annotations
