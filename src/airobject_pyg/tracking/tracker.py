@@ -187,6 +187,8 @@ class Tracker:
 
     def assign(self, masks: list[np.ndarray], observations: list[FrameObservation | None]) -> list[int]:
         """The identities of a frame's masks given their observations (`observe`); updates the known objects."""
+        if self.method == "iou":  # the baseline reads no descriptors, whatever it is given
+            observations = [None] * len(masks)
         t = self._t
         self._t += 1
         self.stats.frames += 1
