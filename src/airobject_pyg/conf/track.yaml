@@ -27,6 +27,8 @@ min_keypoints: 3
 video_out: true
 fps: 10
 device: cpu
+# bf16 autocast for the frame model (CPUs with AMX, GPUs); the object states stay float32.
+bf16: false
 print_config: false
 
 hydra:

@@ -20,6 +20,7 @@ from torch import Tensor, nn
 from torch_geometric.data import Data
 from torch_geometric.utils import scatter
 
+from airobject_pyg.nn.encoder import inference_autocast
 from airobject_pyg.nn.temporal import TCN, MeanOfFrames
 from airobject_pyg.sequence import collate, make_sequence, total_frames
 
@@ -87,6 +88,7 @@ class StreamingDescriber:
             L2-normalised keypoint descriptors, exact).
         window: Frames kept per object for temporal encoders that cannot stream exactly.
         device: Where the networks run.
+        bf16: Run the frame model's dense products in bfloat16 (`inference_autocast`); states stay float32.
     """
 
     def __init__(
@@ -96,6 +98,7 @@ class StreamingDescriber:
         method: str = "temporal",
         window: int = 16,
         device: str | torch.device = "cpu",
+        bf16: bool = False,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -108,6 +111,7 @@ class StreamingDescriber:
         self.method = method
         self.window = window
         self.device = torch.device(device)
+        self.bf16 = bool(bf16)
 
     @property
     def exact(self) -> bool:
@@ -120,12 +124,13 @@ class StreamingDescriber:
         if not graphs:
             return []
         batch = collate([make_sequence([g], obj=0, video=0) for g in graphs]).to(self.device)
-        out = self.frame_model(batch)
+        with inference_autocast(self.bf16, self.device.type):
+            out = self.frame_model(batch)
         frames = total_frames(batch)
         counts = torch.bincount(batch.frame, minlength=frames).tolist()
         sums = None
         if out.nodes is not None:
-            sums = scatter(out.nodes.x_s, batch.frame, dim=0, dim_size=frames, reduce="sum")
+            sums = scatter(out.nodes.x_s.float(), batch.frame, dim=0, dim_size=frames, reduce="sum")
         keypoints = scatter(F.normalize(batch.x.float(), dim=1), batch.frame, dim=0, dim_size=frames, reduce="sum")
         return [
             FrameObservation(g, None if sums is None else sums[i], counts[i], out.descriptors[i].float(), keypoints[i])
@@ -149,6 +154,7 @@ class StreamingDescriber:
             return self.temporal.from_frame_sums(sums, counts, None, torch.arange(len(states)), len(states))
         sequences = [make_sequence(list(s.window), obj=0, video=0) for s in states]
         batch = collate(sequences).to(self.device)
-        out = self.frame_model(batch)
-        fd = out.descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
-        return self.temporal(out.nodes, batch, fd).float()
+        with inference_autocast(self.bf16, self.device.type):
+            out = self.frame_model(batch)
+            fd = out.descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
+            return self.temporal(out.nodes, batch, fd).float()

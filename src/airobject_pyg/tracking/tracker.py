@@ -28,17 +28,29 @@ from airobject_pyg.tracking.streaming import FrameObservation, ObjectState, Stre
 TRACK_METHODS = ("temporal", "single_frame", "mean_of_frames", "floor", "iou")
 
 
+def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+    return None if rows.size == 0 else (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
+
+
 def mask_iou(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
-    """IoU of every mask of ``a`` with every mask of ``b``: ``[len(a), len(b)]`` (0 between masks of other sizes)."""
+    """IoU of every mask of ``a`` with every mask of ``b``: ``[len(a), len(b)]`` (0 between masks of other sizes).
+
+    Only pairs whose boxes overlap are intersected, inside the overlap of the boxes: the cost follows the objects'
+    sizes, not the frame's.
+    """
     out = np.zeros((len(a), len(b)))
-    for shape in {m.shape for m in a} & {m.shape for m in b}:  # masks of other sizes (another video) overlap 0
-        ia = [i for i, m in enumerate(a) if m.shape == shape]
-        ib = [j for j, m in enumerate(b) if m.shape == shape]
-        fa = np.stack([a[i].reshape(-1) for i in ia]).astype(np.float32)
-        fb = np.stack([b[j].reshape(-1) for j in ib]).astype(np.float32)
-        inter = fa @ fb.T
-        union = fa.sum(1)[:, None] + fb.sum(1)[None, :] - inter
-        out[np.ix_(ia, ib)] = np.where(union > 0, inter / np.maximum(union, 1), 0.0)
+    boxes_a, boxes_b = [_box(m) for m in a], [_box(m) for m in b]
+    area_a, area_b = [int(m.sum()) for m in a], [int(m.sum()) for m in b]
+    for i, (ma, ba) in enumerate(zip(a, boxes_a)):
+        for j, (mb, bb) in enumerate(zip(b, boxes_b)):
+            if ba is None or bb is None or ma.shape != mb.shape:  # empty, or another video's size: no overlap
+                continue
+            y0, y1, x0, x1 = max(ba[0], bb[0]), min(ba[1], bb[1]), max(ba[2], bb[2]), min(ba[3], bb[3])
+            if y0 >= y1 or x0 >= x1:
+                continue
+            inter = int(np.count_nonzero(ma[y0:y1, x0:x1] & mb[y0:y1, x0:x1]))
+            out[i, j] = inter / (area_a[i] + area_b[j] - inter)
     return out
 
 
