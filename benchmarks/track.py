@@ -102,9 +102,8 @@ def main() -> None:
             out = describer.frame_model(batch)
             describer.temporal(out.nodes, batch, out.descriptors)
             again = time.perf_counter() - start
-            print(
-                f"update at {length} frames: streaming {1e3 * stream:.2f} ms, re-encoding all frames {1e3 * again:.1f} ms"
-            )
+            line = f"update at {length} frames: streaming {1e3 * stream:.2f} ms"
+            print(f"{line}, re-encoding all frames {1e3 * again:.1f} ms")
 
 
 if __name__ == "__main__":
