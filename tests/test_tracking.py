@@ -349,3 +349,14 @@ def test_the_shared_davis_sample_recovers_identities_and_the_pngs_read_back(chec
     frames = DavisDataset(out / "davis").load(video).frames
     for identity, info in record["objects"].items():
         assert all(int(identity) in frames[t].masks for t in info["frames"])
+
+
+def test_youtube_vis_json_masks(tmp_path):
+    from test_reliability_data import ytvis_layout
+
+    root = ytvis_layout(tmp_path / "yt")
+    frames = sorted((root / "train" / "JPEGImages" / "a").glob("*.jpg"))
+    per_frame = list(read_masks(root / "train.json", frames, video="a"))
+    assert [len(m) for m in per_frame] == [2] * 5 and per_frame[0][0].dtype == bool
+    with pytest.raises(DatasetError, match="needs the video's name"):
+        list(read_masks(root / "train.json", frames))
