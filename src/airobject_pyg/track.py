@@ -61,12 +61,11 @@ def main(cfg: DictConfig) -> dict:
     start = time.perf_counter()
     bar = tqdm(zip(frames, read_masks(cfg.masks, frames, Path(cfg.video).name)), total=len(frames), unit="frame")
     for path, masks in bar:
-        image = read_image(path, color=True)
-        grey = read_image(path)
+        grey = read_image(path)  # decoded to grey as the training features were (not converted from colour)
         ids = tracker.step(grey, masks)
         write_ids(out / "ids" / f"{path.stem}.png", masks, ids, grey.shape)
         if video is not None:
-            video.add(image, masks, ids)
+            video.add(read_image(path, color=True), masks, ids)
         bar.set_postfix(identities=tracker.stats.identities)
     if video is not None:
         video.close()
