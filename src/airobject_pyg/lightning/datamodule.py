@@ -207,6 +207,8 @@ class VideoObjectDataModule(L.LightningDataModule):
             )
         if shard:
             rank, world = process_group()
+            if len(items) < world:  # a process without items would leave the others waiting in the gather
+                raise ValueError(f"split '{split}' has {len(items)} evaluation items for {world} processes")
             items = items[rank::world]
         return DataLoader(items, batch_size=self.eval_batch_size, shuffle=False, collate_fn=collate)
 
