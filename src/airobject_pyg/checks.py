@@ -177,11 +177,10 @@ def check_train_config(cfg: DictConfig) -> None:
 
 
 def check_evaluate_config(cfg: DictConfig) -> None:
-    """Refuse an evaluation config that cannot work, before data is prepared: the checkpoint reads (`read_checkpoint`)
-    and the evaluation values are valid.
+    """Refuse an evaluation config whose values cannot work, before data is prepared. (The checkpoint itself is
+    read, once, by `airobject_pyg.pipeline.load_checkpoint` through `read_checkpoint`, also before any data.)
 
     Raises:
-        ConfigError, CheckpointError: As `check_train_config`.
+        ConfigError: As `check_train_config`.
     """
     _check_eval(cfg)
-    read_checkpoint(cfg.checkpoint, "checkpoint")

@@ -146,9 +146,10 @@ class StreamingDescriber:
             return torch.stack([s.last_descriptor for s in states])
         if self.method == "floor":
             return F.normalize(torch.stack([s.keypoint_sum for s in states]), dim=1)
-        if self.method == "mean_of_frames" or isinstance(self.temporal, MeanOfFrames):
+        # Exact types, as `exact` says: a subclass may compute something the running sums do not give.
+        if self.method == "mean_of_frames" or type(self.temporal) is MeanOfFrames:
             return F.normalize(torch.stack([s.descriptor_sum for s in states]), dim=1)
-        if isinstance(self.temporal, TCN):
+        if type(self.temporal) is TCN:
             sums = torch.stack([s.sum_x for s in states])
             counts = torch.tensor([s.count for s in states], device=sums.device)
             return self.temporal.from_frame_sums(sums, counts, None, torch.arange(len(states)), len(states))
