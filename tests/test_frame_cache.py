@@ -13,14 +13,16 @@ from airobject_pyg.lightning.frame_cache import FrameFeatureCache
 from airobject_pyg.lightning.modules import SequenceModule
 from airobject_pyg.nn.losses import matching_loss
 from airobject_pyg.nn.node_features import NodeFeatures
-from airobject_pyg.nn.temporal import SLP, TCN, MeanOfFrames
+from airobject_pyg.nn.temporal import SLP, TCN, FrameSeqNet, MeanOfFrames
 from airobject_pyg.pipeline import make_datamodule, resolved
 from airobject_pyg.sequence import collate, frame_to_sequence, make_sequence
 
 
-@pytest.mark.parametrize("temporal", ["tcn", "slp", "mean_of_frames"])
+@pytest.mark.parametrize("temporal", ["tcn", "slp", "mean_of_frames", "seqnet"])
 def test_cached_stage2_equals_uncached_stage2_on_real_batches(temporal, tmp_path, tiny_home):
-    overrides = ["data=synthetic_tiny", f"model/temporal={temporal}", *SMALL_MODEL]
+    # seqnet: the SeqNet baseline's model, NetVLAD frames (no node features) and SeqNet over their descriptors.
+    model = ["model=seqnet"] if temporal == "seqnet" else [f"model/temporal={temporal}", *SMALL_MODEL]
+    overrides = ["data=synthetic_tiny", *model]
     cfg = compose_config("train", overrides, tmp_path, tiny_home)
     dm = make_datamodule(cfg)
     dm.prepare_data()
@@ -34,9 +36,12 @@ def test_cached_stage2_equals_uncached_stage2_on_real_batches(temporal, tmp_path
         out = module.frame_model(batch)
         frames = int(batch.num_frames.sum())
         rows = module.frame_cache.sums[batch.frame_key]
-        torch.testing.assert_close(
-            rows, scatter(out.nodes.x_s, batch.frame, dim=0, dim_size=frames), atol=1e-5, rtol=1e-4
-        )
+        if out.nodes is None:
+            assert rows.shape == (frames, 0)
+        else:
+            torch.testing.assert_close(
+                rows, scatter(out.nodes.x_s, batch.frame, dim=0, dim_size=frames), atol=1e-5, rtol=1e-4
+            )
         assert torch.equal(module.frame_cache.counts[batch.frame_key], torch.bincount(batch.frame, minlength=frames))
         torch.testing.assert_close(
             module.frame_cache.descriptors[batch.frame_key], out.descriptors, atol=1e-6, rtol=1e-5
@@ -50,7 +55,12 @@ def test_cached_stage2_equals_uncached_stage2_on_real_batches(temporal, tmp_path
         )
 
 
-@pytest.mark.parametrize("encoder", [TCN, SLP, MeanOfFrames])
+def seqnet_over_frames(d_o: int) -> FrameSeqNet:
+    """SeqNet over ``d_o``-wide frame descriptors (NetVLAD of 3 clusters of ``d_o / 3``-wide keypoints)."""
+    return FrameSeqNet(d_p=d_o // 3, num_clusters=3, out_dim=10)
+
+
+@pytest.mark.parametrize("encoder", [TCN, SLP, MeanOfFrames, seqnet_over_frames])
 def test_from_frame_sums_equals_forward_with_its_gradients(encoder):
     # Random, well-spread node features (an untrained encoder's are nearly parallel, which hides little).
     g = torch.Generator().manual_seed(0)

@@ -54,6 +54,24 @@ def test_experiment_fast_dev_run(experiment, tmp_path, tiny_home):
         assert len(summary["curve"]["precision"]) == 51
 
 
+def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_home):
+    # The baselines of the real recipe's table: stages 0-2 as for AirObject (pre-training, cross-video negatives,
+    # SeqNet from cached NetVLAD frame descriptors), only the networks differ.
+    shared_data()
+    overrides = [
+        "experiment=airobject_real",
+        "data=synthetic_tiny",
+        "pretrain.data.splits.train.limit=4",
+        "model=seqnet",
+        *SMALL["baseline_seqnet"],
+        "+trainer.fast_dev_run=true",
+    ]
+    cfg = compose_config("train", overrides, tmp_path, tiny_home)
+    assert cfg.stage2.module.cached_features and cfg.stage2.module.train_negatives == "cross_video"
+    results = train.main(cfg)
+    assert {"netvlad", "seqnet", "baseline_mean_descriptor"} <= set(results)
+
+
 def _datamodule(cfg):
     dm = make_datamodule(cfg)
     dm.prepare_data()

@@ -3,8 +3,9 @@
 With the graph encoder frozen (and in eval mode: BatchNorm uses its running averages, attention stays inside each
 frame's graph), a frame's node features depend on that frame's keypoints only. The temporal encoders that pool per
 frame before anything else (`TCN`, `SLP`, `MeanOfFrames`) need only, per frame, the sum of its nodes' ``x_s``, its
-node count and its 2D descriptor (`TemporalEncoder.from_frame_sums`). So those are computed once for every frame
-of every training track, and each stage-2 step gathers its sequences' rows instead of re-running the encoder.
+node count and its 2D descriptor (`TemporalEncoder.from_frame_sums`); SeqNet over frozen NetVLAD frames
+(`FrameSeqNet`) needs the frame descriptor alone. So those are computed once for every frame of every training
+track, and each stage-2 step gathers its sequences' rows instead of re-running the encoder.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ class FrameFeatureCache:
     """Per-frame outputs of a frozen frame model, one row per frame of every track (`frame_offsets` order).
 
     Attributes:
-        sums: ``[K, D_o]`` sum of the frame's nodes' structural features ``x_s``.
+        sums: ``[K, D_o]`` sum of the frame's nodes' structural features ``x_s`` (``[K, 0]`` for frame models
+            without node features, e.g. NetVLAD).
         counts: ``[K]`` the frame's node count.
         descriptors: ``[K, D]`` the frame model's unit descriptor of the frame (the 2D baseline).
     """
@@ -51,10 +53,11 @@ class FrameFeatureCache:
             part = graphs[start : start + batch_size]
             batch = collate([make_sequence([g], obj=0, video=0) for g in part]).to(device)
             out = frame_model(batch)
-            if out.nodes is None:
-                raise ValueError("FrameFeatureCache needs a frame model with node features (AirCode)")
             frames = total_frames(batch)
-            sums.append(scatter(out.nodes.x_s, batch.frame, dim=0, dim_size=frames, reduce="sum"))
+            if out.nodes is None:
+                sums.append(out.descriptors.new_zeros(frames, 0))
+            else:
+                sums.append(scatter(out.nodes.x_s, batch.frame, dim=0, dim_size=frames, reduce="sum"))
             counts.append(torch.bincount(batch.frame, minlength=frames))
             descriptors.append(out.descriptors)
         if not graphs:

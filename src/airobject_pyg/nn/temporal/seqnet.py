@@ -26,10 +26,17 @@ class FrameSeqNet(TemporalEncoder):
     """
 
     uses_frame_descriptors: ClassVar[bool] = True
+    supports_frame_sums = True
 
     def __init__(self, d_p: int, num_clusters: int = 32, out_dim: int = 4096, kernel: int = 1):
         super().__init__(d_p * num_clusters, out_dim)
         self.seqnet = SeqNet(self.d_o, out_dim, kernel=kernel)
+
+    def from_frame_sums(
+        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
+    ) -> Tensor:
+        # SeqNet reads the frame descriptors only; ``sequence`` is sorted (frames grouped sequence by sequence).
+        return self.seqnet(frame_descriptors, torch.bincount(sequence, minlength=num_sequences))
 
     def forward(self, feats: NodeFeatures | None, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
         check_batch(batch, type(self).__name__)
