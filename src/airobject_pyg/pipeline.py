@@ -97,6 +97,31 @@ def fit_stage(
     return _best(trainer, type(module), module)
 
 
+def fit_keeping_start(
+    cfg: DictConfig, module: SequenceModule, datamodule: VideoObjectDataModule, run_dir: Path
+) -> SequenceModule:
+    """Stage 2 with its untrained start as one more candidate of the epoch choice (``stage2.start_as_candidate``).
+
+    The start is validated before training; when no epoch beats its validation PR-AUC, its weights are kept (and
+    written to ``checkpoints/stage2/start-pr_auc<score>.ckpt``): a TCN started from the 2D head then never ends
+    below that node-weighted 3D baseline on the validation split.
+    """
+    trainer = _trainer(cfg, "stage2", cfg.stage2.max_epochs, True, run_dir)
+    start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0]["val/pr_auc"])
+    start_state = {k: v.clone() for k, v in module.state_dict().items()}
+    begin = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule)
+    log.info("stage2 trained in %.0f s", time.perf_counter() - begin)
+    best = trainer.checkpoint_callback.best_model_score if trainer.checkpoint_callback is not None else None
+    if best is not None and float(best) > start_score:
+        return _best(trainer, SequenceModule, module)
+    log.info("stage 2: no epoch beat the start's val/pr_auc %.4f (best %s); the start is kept", start_score, best)
+    module.load_state_dict(start_state, strict=True)
+    path = run_dir / "checkpoints" / "stage2" / f"start-pr_auc{start_score:.4f}.ckpt"
+    trainer.save_checkpoint(path)
+    return module
+
+
 def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     """Self-supervised pre-training of the frame model (``cfg.pretrain``; None when it is not configured, or when
     stage 1 comes from a checkpoint).
@@ -162,6 +187,9 @@ def fit_stage2(
         log.info("stage 2: the temporal encoder starts from the trained 2D head (a node-weighted 3D baseline)")
     sequences = datamodule.sampling("sequences")
     if module.trainable:
+        start = cfg.stage2.get("start_as_candidate") and stage1 is not None and sequences.has_split("val")
+        if start:
+            return fit_keeping_start(cfg, module, sequences, run_dir)
         return fit_stage(cfg, "stage2", module, sequences, cfg.stage2.max_epochs, run_dir, cfg.stage2.resume)
     has_val = sequences.has_split("val")
     trainer = _trainer(cfg, "stage2", 0, has_val, run_dir)

@@ -61,6 +61,9 @@ stage2:
   # Start the TCN from the trained 2D head's map (bias 0): stage 2 then begins at a node-weighted 3D baseline.
   # false keeps the paper's random initialisation.
   init_from_frame_head: false
+  # Count the untrained start as a candidate of the epoch choice: validated before training and kept when no epoch
+  # beats it on the validation split (with init_from_frame_head: never below the node-weighted 3D baseline there).
+  start_as_candidate: false
   module:
     _target_: airobject_pyg.lightning.modules.SequenceModule
     _recursive_: false

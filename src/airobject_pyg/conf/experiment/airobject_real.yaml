@@ -24,6 +24,7 @@ stage2:
   # Cheap from the cached stage-1 features: train long.
   max_epochs: 10
   init_from_frame_head: true
+  start_as_candidate: true
   module:
     train_negatives: cross_video
     cached_features: true

@@ -1,0 +1,64 @@
+"""Stage 2's untrained start as a candidate of the epoch choice (``stage2.start_as_candidate``)."""
+
+from __future__ import annotations
+
+import csv
+
+import lightning as L
+import pytest
+import torch
+from conftest import SMALL_MODEL, compose_config
+
+from airobject_pyg import train
+from airobject_pyg.lightning.modules import FrameModule
+from airobject_pyg.pipeline import fit_stage2, make_datamodule
+
+TINY = ["experiment=ablation_tcn", "data=synthetic_tiny", *SMALL_MODEL, "stage2.init_from_frame_head=true"]
+
+
+@pytest.fixture(scope="module")
+def stage1_checkpoint(tmp_path_factory, tiny_home):
+    run_dir = tmp_path_factory.mktemp("stage1")
+    train.main(compose_config("train", [*TINY, "stage1.max_epochs=1", "stage2.max_epochs=1"], run_dir, tiny_home))
+    return next((run_dir / "checkpoints" / "stage1").glob("epoch*.ckpt"))
+
+
+def fit(stage1_checkpoint, run_dir, tiny_home, *overrides):
+    cfg = compose_config(
+        "train",
+        [*TINY, f"stage1.checkpoint={stage1_checkpoint}", "stage2.start_as_candidate=true", *overrides],
+        run_dir,
+        tiny_home,
+    )
+    datamodule = make_datamodule(cfg)
+    datamodule.prepare_data()
+    stage1 = FrameModule.load_from_checkpoint(stage1_checkpoint, map_location="cpu")
+    module = fit_stage2(cfg, datamodule, stage1, run_dir)
+    trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
+    score = trainer.validate(module, datamodule=datamodule.sampling("sequences"), verbose=False)[0]["val/pr_auc"]
+    with (run_dir / "logs" / "stage2" / "metrics.csv").open(newline="") as handle:
+        logged = [float(r["val/pr_auc"]) for r in csv.DictReader(handle) if r.get("val/pr_auc")]
+    return module, stage1, score, logged
+
+
+def test_the_start_is_kept_when_no_epoch_beats_it(stage1_checkpoint, tmp_path, tiny_home):
+    # lr 0: every epoch scores the start's PR-AUC; a tie keeps the start.
+    module, stage1, score, logged = fit(
+        stage1_checkpoint, tmp_path, tiny_home, "stage2.module.lr=0", "stage2.max_epochs=2"
+    )
+    assert len(logged) == 3  # the start, then 2 epochs
+    assert score == pytest.approx(logged[0])
+    head = stage1.frame_model.head.lin.weight
+    torch.testing.assert_close(module.temporal.conv.weight[:, :, 0], head)
+    kept = list((tmp_path / "checkpoints" / "stage2").glob("start-pr_auc*.ckpt"))
+    assert len(kept) == 1
+    state = torch.load(kept[0], map_location="cpu", weights_only=False)["state_dict"]
+    torch.testing.assert_close(state["temporal.conv.weight"][:, :, 0], head)
+
+
+def test_the_module_returned_scores_the_best_of_start_and_epochs(stage1_checkpoint, tmp_path, tiny_home):
+    module, _, score, logged = fit(
+        stage1_checkpoint, tmp_path, tiny_home, "stage2.module.lr=1e-3", "stage2.max_epochs=3"
+    )
+    assert len(logged) == 4
+    assert score == pytest.approx(max(logged), abs=1e-6)
