@@ -151,7 +151,8 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         lr, margin, hardest_negative, reduction, negatives, train_negatives, provenance: As for `FrameModule`.
         cached_features: Train from the frozen frame model's per-frame outputs, computed once for every training
             frame at the start of fitting (`FrameFeatureCache`; the same loss and gradients, without running the
-            graph encoder at every step). Only for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline, SeqNet).
+            graph encoder at every step). Only for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline,
+            SeqNet).
     """
 
     def __init__(
@@ -179,8 +180,8 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         self.temporal = instantiate(temporal)
         if cached_features and not getattr(self.temporal, "supports_frame_sums", False):
             raise ValueError(
-                f"cached_features needs a temporal encoder that pools per frame first (TCN, SLP, MeanOfFrames, FrameSeqNet); "
-                f"{type(self.temporal).__name__} does not"
+                "cached_features needs a temporal encoder that pools per frame first (TCN, SLP, MeanOfFrames, "
+                f"FrameSeqNet); {type(self.temporal).__name__} does not"
             )
         self.frame_cache: FrameFeatureCache | None = None
         self.negatives = negatives
