@@ -18,10 +18,13 @@ from airobject_pyg.pipeline import make_datamodule, resolved
 from airobject_pyg.sequence import collate, frame_to_sequence, make_sequence
 
 
-@pytest.mark.parametrize("temporal", ["tcn", "slp", "mean_of_frames", "seqnet"])
+@pytest.mark.parametrize("temporal", ["tcn", "tcn_of_frames", "slp", "mean_of_frames", "seqnet"])
 def test_cached_stage2_equals_uncached_stage2_on_real_batches(temporal, tmp_path, tiny_home):
     # seqnet: the SeqNet baseline's model, NetVLAD frames (no node features) and SeqNet over their descriptors.
-    model = ["model=seqnet"] if temporal == "seqnet" else [f"model/temporal={temporal}", *SMALL_MODEL]
+    model = {
+        "seqnet": ["model=seqnet"],
+        "tcn_of_frames": ["model=airobject_real", *SMALL_MODEL],
+    }.get(temporal, [f"model/temporal={temporal}", *SMALL_MODEL])
     overrides = ["data=synthetic_tiny", *model]
     cfg = compose_config("train", overrides, tmp_path, tiny_home)
     dm = make_datamodule(cfg)
@@ -60,7 +63,11 @@ def seqnet_over_frames(d_o: int) -> FrameSeqNet:
     return FrameSeqNet(d_p=d_o // 3, num_clusters=3, out_dim=10)
 
 
-@pytest.mark.parametrize("encoder", [TCN, SLP, MeanOfFrames, seqnet_over_frames])
+def tcn_of_frames(d_o: int) -> TCN:
+    return TCN(d_o, normalize_frames=True)
+
+
+@pytest.mark.parametrize("encoder", [TCN, tcn_of_frames, SLP, MeanOfFrames, seqnet_over_frames])
 def test_from_frame_sums_equals_forward_with_its_gradients(encoder):
     # Random, well-spread node features (an untrained encoder's are nearly parallel, which hides little).
     g = torch.Generator().manual_seed(0)

@@ -99,6 +99,30 @@ def test_a_tcn_started_from_the_head_is_the_head_on_the_mean_of_all_nodes():
         TCN(8).init_from_head(head)
 
 
+def test_a_frame_normalised_tcn_started_from_the_head_is_the_3d_baseline():
+    batch = _batch()
+    d_o = 16
+    x_s = torch.rand(batch.num_nodes, d_o)
+    feats = NodeFeatures(x_s=x_s, x_l=torch.rand(batch.num_nodes, d_o))
+    head = FrameHead(d_o)
+    torch.nn.init.normal_(head.lin.bias, std=0.5)  # a bias that matters: the 3D baseline keeps it
+    tcn = TCN(d_o, normalize_frames=True)
+    assert tcn.init_from_head(head)
+    frame_descriptors = head(x_s, batch)
+    expected = MeanOfFrames(d_o)(feats, batch, frame_descriptors)
+    torch.testing.assert_close(tcn(feats, batch), expected)
+    # Every frame weighs the same: scaling one frame's node features leaves its unit descriptor, and the output, as
+    # they were only when the bias is zero; the node-weighted TCN moves towards that frame either way.
+    torch.nn.init.zeros_(tcn.conv.bias)
+    scaled = x_s.clone()
+    scaled[batch.frame == 0] *= 10
+    scaled_feats = NodeFeatures(x_s=scaled, x_l=feats.x_l)
+    torch.testing.assert_close(tcn(scaled_feats, batch), tcn(feats, batch))
+    node_weighted = TCN(d_o)
+    node_weighted.init_from_head(head)
+    assert not torch.allclose(node_weighted(scaled_feats, batch), node_weighted(feats, batch))
+
+
 def test_the_floor_is_the_mean_of_normalised_keypoint_descriptors():
     batch = _batch()
     floor = mean_descriptor(batch)

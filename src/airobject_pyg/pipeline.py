@@ -104,7 +104,7 @@ def fit_keeping_start(
 
     The start is validated before training; when no epoch beats its validation PR-AUC, its weights are kept (and
     written to ``checkpoints/stage2/start-pr_auc<score>.ckpt``): a TCN started from the 2D head then never ends
-    below that node-weighted 3D baseline on the validation split.
+    below that (node-weighted) 3D baseline on the validation split.
     """
     trainer = _trainer(cfg, "stage2", cfg.stage2.max_epochs, True, run_dir)
     start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0]["val/pr_auc"])
@@ -184,7 +184,7 @@ def fit_stage2(
     else:
         module.load_frame_model(stage1.frame_model.state_dict())
     if stage1 is not None and cfg.stage2.get("init_from_frame_head") and module.init_temporal_from_frame_head():
-        log.info("stage 2: the temporal encoder starts from the trained 2D head (a node-weighted 3D baseline)")
+        log.info("stage 2: the temporal encoder starts from the trained 2D head (a 3D baseline)")
     sequences = datamodule.sampling("sequences")
     if module.trainable:
         start = cfg.stage2.get("start_as_candidate") and stage1 is not None and sequences.has_split("val")

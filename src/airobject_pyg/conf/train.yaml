@@ -58,11 +58,12 @@ stage1:
 stage2:
   resume: null
   max_epochs: 4
-  # Start the TCN from the trained 2D head's map (bias 0): stage 2 then begins at a node-weighted 3D baseline.
+  # Start the TCN from the trained 2D head's map: stage 2 then begins at a node-weighted 3D baseline (bias 0), or
+  # at the 3D baseline itself with model.temporal.normalize_frames (the head's bias too).
   # false keeps the paper's random initialisation.
   init_from_frame_head: false
   # Count the untrained start as a candidate of the epoch choice: validated before training and kept when no epoch
-  # beats it on the validation split (with init_from_frame_head: never below the node-weighted 3D baseline there).
+  # beats it on the validation split (with init_from_frame_head: never below the TCN's start there).
   start_as_candidate: false
   module:
     _target_: airobject_pyg.lightning.modules.SequenceModule

@@ -8,6 +8,7 @@
 defaults:
   - override /data: real_mix
   - override /pretrain: coco_davis
+  - override /model: airobject_real
 pretrain:
   # One epoch already lifts the 2D baseline from the floor's 60.9 to 70.9 on the validation videos (README).
   max_epochs: 2

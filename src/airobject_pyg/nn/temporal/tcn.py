@@ -10,6 +10,7 @@ from torch_geometric.utils import scatter
 
 from airobject_pyg.nn.node_features import NodeFeatures
 from airobject_pyg.nn.temporal.base import TemporalEncoder, num_sequences
+from airobject_pyg.sequence import frame_to_sequence, total_frames
 
 
 class TCN(TemporalEncoder):
@@ -26,8 +27,16 @@ class TCN(TemporalEncoder):
     next to a default-initialised bias, and every untrained descriptor would be ``normalize(b)`` (all cosines 1),
     a collapse that training at the paper's learning rate escapes only slowly.
 
+    ``normalize_frames=True`` (beyond the paper; the real-video recipe's choice, docs/METHOD.md 6) maps each
+    frame's *sum* of ``x_s`` (the 2D head's pooling) by the same ``W x + b``, L2-normalises it, and averages the
+    frames: every frame weighs the same, and the bias keeps its share on objects with few keypoints. Started from
+    the 2D head (weight and bias) it is exactly the 3D baseline, which stage 2 then trains. Node-weighted pooling
+    lost to the 3D baseline on the held-out DAVIS-2017 videos, whose objects have about ten times smaller frame
+    sums than the training videos' (the head's bias is then 30% of ``W s`` there, 3-4% on the validation videos).
+
     Args:
         d_o: Node feature and descriptor width ``D_o``.
+        normalize_frames: Pool per frame and L2 each frame before the mean over frames (see above).
 
     Shapes:
         - feats.x_s: ``[N, D_o]``; feats.x_l: ``[N, D_o]`` (unused).
@@ -36,14 +45,21 @@ class TCN(TemporalEncoder):
 
     supports_frame_sums = True
 
-    def __init__(self, d_o: int = 2048) -> None:
+    def __init__(self, d_o: int = 2048, normalize_frames: bool = False) -> None:
         super().__init__(d_o, d_o)
+        self.normalize_frames = bool(normalize_frames)
         self.conv = nn.Conv1d(d_o, d_o, kernel_size=1)
         self.reset_parameters()
+
+    def _mean_of_frames(self, sums: Tensor, sequence: Tensor, num_sequences: int) -> Tensor:
+        frames = F.normalize(F.linear(sums, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
+        return F.normalize(scatter(frames, sequence, dim=0, dim_size=num_sequences, reduce="mean"), dim=1)
 
     def from_frame_sums(
         self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
     ) -> Tensor:
+        if self.normalize_frames:
+            return self._mean_of_frames(sums, sequence, num_sequences)
         total = scatter(sums, sequence, dim=0, dim_size=num_sequences, reduce="sum")
         nodes = scatter(counts.to(sums.dtype), sequence, dim=0, dim_size=num_sequences, reduce="sum")
         mean = total / nodes.clamp(min=1)[:, None]
@@ -59,7 +75,8 @@ class TCN(TemporalEncoder):
         """Take the map of a trained `FrameHead` (``head.lin``, ``D_o -> D_o``) with a zero bias.
 
         The pooled TCN then equals the 2D head applied to the mean of all the sequence's nodes: a node-weighted
-        3D baseline (the head's bias is dropped; it is tiny next to ``W`` applied to a frame's *sum*).
+        3D baseline (the head's bias is dropped: next to ``W`` applied to a node *mean* it would dominate). With
+        ``normalize_frames`` the head's bias is taken too, and the TCN is the 3D baseline itself.
         """
         weight = head.lin.weight
         if weight.shape != self.conv.weight.shape[:2]:
@@ -67,7 +84,10 @@ class TCN(TemporalEncoder):
                 f"init_from_head: the head's map is {list(weight.shape)}, the TCN's {list(self.conv.weight.shape[:2])}"
             )
         self.conv.weight.copy_(weight[:, :, None])
-        nn.init.zeros_(self.conv.bias)
+        if self.normalize_frames:
+            self.conv.bias.copy_(head.lin.bias)
+        else:
+            nn.init.zeros_(self.conv.bias)
         return True
 
     def pool(self, x: Tensor, index: Tensor, dim_size: int) -> Tensor:
@@ -76,8 +96,12 @@ class TCN(TemporalEncoder):
         return F.normalize(F.linear(mean, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """The mean of each sequence's ``x_s``, one Linear, L2 (`TemporalEncoder.forward`)."""
+        """The mean of each sequence's ``x_s``, one Linear, L2 (`TemporalEncoder.forward`); with
+        ``normalize_frames`` per frame first."""
         self.check_inputs(feats, batch, frame_descriptors)
+        if self.normalize_frames:
+            sums = scatter(feats.x_s, batch.frame, dim=0, dim_size=total_frames(batch), reduce="sum")
+            return self._mean_of_frames(sums, frame_to_sequence(batch), num_sequences(batch))
         return self.pool(feats.x_s, batch.batch, num_sequences(batch))
 
 
