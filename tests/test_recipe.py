@@ -80,12 +80,16 @@ def _batch(seed: int = 0, d_p: int = 8):
     return collate(sequences)
 
 
-def test_a_tcn_started_from_the_head_is_the_head_on_the_mean_of_all_nodes():
+def _batch_with_features(d_o: int = 16):
+    """A batch of 3 sequences, random node features for it, and an untrained 2D head of that width."""
     batch = _batch()
-    d_o = 16
     x_s = torch.rand(batch.num_nodes, d_o)
-    feats = NodeFeatures(x_s=x_s, x_l=torch.rand(batch.num_nodes, d_o))
-    head = FrameHead(d_o)
+    return batch, NodeFeatures(x_s=x_s, x_l=torch.rand(batch.num_nodes, d_o)), FrameHead(d_o)
+
+
+def test_a_tcn_started_from_the_head_is_the_head_on_the_mean_of_all_nodes():
+    batch, feats, head = _batch_with_features()
+    d_o, x_s = feats.x_s.size(1), feats.x_s
     tcn = TCN(d_o)
     assert tcn.init_from_head(head)
     means = torch.stack([x_s[batch.batch == b].mean(0) for b in range(batch.num_graphs)])
@@ -100,11 +104,8 @@ def test_a_tcn_started_from_the_head_is_the_head_on_the_mean_of_all_nodes():
 
 
 def test_a_frame_normalised_tcn_started_from_the_head_is_the_3d_baseline():
-    batch = _batch()
-    d_o = 16
-    x_s = torch.rand(batch.num_nodes, d_o)
-    feats = NodeFeatures(x_s=x_s, x_l=torch.rand(batch.num_nodes, d_o))
-    head = FrameHead(d_o)
+    batch, feats, head = _batch_with_features()
+    d_o, x_s = feats.x_s.size(1), feats.x_s
     torch.nn.init.normal_(head.lin.bias, std=0.5)  # a bias that matters: the 3D baseline keeps it
     tcn = TCN(d_o, normalize_frames=True)
     assert tcn.init_from_head(head)
