@@ -62,3 +62,17 @@ def test_the_module_returned_scores_the_best_of_start_and_epochs(stage1_checkpoi
     )
     assert len(logged) == 4
     assert score == pytest.approx(max(logged), abs=1e-6)
+
+
+def test_a_random_start_is_no_candidate(stage1_checkpoint, tmp_path, tiny_home):
+    # lr 0 and no init from the head: the random start ties every epoch, yet an epoch is what stage 2 returns.
+    fit(
+        stage1_checkpoint,
+        tmp_path,
+        tiny_home,
+        "stage2.module.lr=0",
+        "stage2.max_epochs=1",
+        "stage2.init_from_frame_head=false",
+    )
+    folder = tmp_path / "checkpoints" / "stage2"
+    assert not list(folder.glob("start-*.ckpt")) and list(folder.glob("epoch*.ckpt"))

@@ -183,12 +183,13 @@ def fit_stage2(
         module.load_state_dict(resumed["state_dict"], strict=True)
     else:
         module.load_frame_model(stage1.frame_model.state_dict())
-    if stage1 is not None and cfg.stage2.get("init_from_frame_head") and module.init_temporal_from_frame_head():
+    from_head = stage1 is not None and cfg.stage2.get("init_from_frame_head") and module.init_temporal_from_frame_head()
+    if from_head:
         log.info("stage 2: the temporal encoder starts from the trained 2D head (a 3D baseline)")
     sequences = datamodule.sampling("sequences")
     if module.trainable:
-        start = cfg.stage2.get("start_as_candidate") and stage1 is not None and sequences.has_split("val")
-        if start:
+        # Only a start taken from the 2D head is a candidate: a randomly initialised encoder is not a method.
+        if from_head and cfg.stage2.get("start_as_candidate") and sequences.has_split("val"):
             return fit_keeping_start(cfg, module, sequences, run_dir)
         return fit_stage(cfg, "stage2", module, sequences, cfg.stage2.max_epochs, run_dir, cfg.stage2.resume)
     has_val = sequences.has_split("val")

@@ -62,8 +62,9 @@ stage2:
   # at the 3D baseline itself with model.temporal.normalize_frames (the head's bias too).
   # false keeps the paper's random initialisation.
   init_from_frame_head: false
-  # Count the untrained start as a candidate of the epoch choice: validated before training and kept when no epoch
-  # beats it on the validation split (with init_from_frame_head: never below the TCN's start there).
+  # With init_from_frame_head: count the start taken from the 2D head as a candidate of the epoch choice, validated
+  # before training and kept when no epoch beats it on the validation split (never below the TCN's start there).
+  # An encoder that cannot start from the head (SeqNet, ...) starts at random, which is no candidate.
   start_as_candidate: false
   module:
     _target_: airobject_pyg.lightning.modules.SequenceModule
