@@ -72,6 +72,15 @@ def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_h
     assert {"netvlad", "seqnet", "baseline_mean_descriptor"} <= set(results)
 
 
+def test_the_real_recipe_validates_on_the_test_videos_objects_and_their_flow_tracks(tmp_path, tiny_home):
+    cfg = compose_config("train", ["experiment=airobject_real"], tmp_path, tiny_home)
+    splits = resolved(cfg.data.splits)
+    labelled, flow = splits["val"]["parts"]
+    assert labelled == splits["test"] and labelled["videos"].endswith("davis2016_val.txt")
+    assert flow["_target_"].endswith("FlowTracks") and flow["videos"] == splits["test"]
+    assert cfg.model.temporal.normalize_frames and cfg.stage2.init_from_frame_head and cfg.stage2.start_as_candidate
+
+
 def _datamodule(cfg):
     dm = make_datamodule(cfg)
     dm.prepare_data()
