@@ -87,39 +87,29 @@ def fit_stage(
     max_epochs: int,
     run_dir: Path,
     resume: str | None = None,
+    start_as_candidate: bool = False,
 ) -> L.LightningModule:
     """Fit one stage (``stage0``, ``stage1``, ``stage2``): its Trainer, checkpoints under
-    ``<run_dir>/checkpoints/<stage>/``, logs under ``logs/<stage>/``; returns the best epoch's module."""
-    trainer = _trainer(cfg, stage, max_epochs, datamodule.has_split("val"), run_dir)
-    start = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
-    log.info("%s trained in %.0f s", stage, time.perf_counter() - start)
-    return _best(trainer, type(module), module)
+    ``<run_dir>/checkpoints/<stage>/``, logs under ``logs/<stage>/``; returns the best epoch's module.
 
-
-def fit_keeping_start(
-    cfg: DictConfig, module: SequenceModule, datamodule: VideoObjectDataModule, run_dir: Path
-) -> SequenceModule:
-    """Stage 2 with its untrained start as one more candidate of the epoch choice (``stage2.start_as_candidate``).
-
-    The start is validated before training; when no epoch beats its validation PR-AUC, its weights are kept (and
-    written to ``checkpoints/stage2/start-pr_auc<score>.ckpt``): a TCN started from the 2D head then never ends
-    below that (node-weighted) 3D baseline on the validation split.
+    ``start_as_candidate`` (``stage2.start_as_candidate``): the untrained module is validated first and kept, written
+    to ``checkpoints/<stage>/start-pr_auc<score>.ckpt``, when no epoch beats its validation PR-AUC (a TCN started
+    from the 2D head then never ends below that 3D baseline on the validation split).
     """
-    trainer = _trainer(cfg, "stage2", cfg.stage2.max_epochs, True, run_dir)
-    start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0]["val/pr_auc"])
-    start_state = {k: v.clone() for k, v in module.state_dict().items()}
+    trainer = _trainer(cfg, stage, max_epochs, datamodule.has_split("val"), run_dir)
+    if start_as_candidate:
+        start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0]["val/pr_auc"])
+        start_state = {k: v.clone() for k, v in module.state_dict().items()}
     begin = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule)
-    log.info("stage2 trained in %.0f s", time.perf_counter() - begin)
-    best = trainer.checkpoint_callback.best_model_score if trainer.checkpoint_callback is not None else None
-    if best is not None and float(best) > start_score:
-        return _best(trainer, SequenceModule, module)
-    log.info("stage 2: no epoch beat the start's val/pr_auc %.4f (best %s); the start is kept", start_score, best)
-    module.load_state_dict(start_state, strict=True)
-    path = run_dir / "checkpoints" / "stage2" / f"start-pr_auc{start_score:.4f}.ckpt"
-    trainer.save_checkpoint(path)
-    return module
+    trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
+    log.info("%s trained in %.0f s", stage, time.perf_counter() - begin)
+    best = getattr(trainer.checkpoint_callback, "best_model_score", None)
+    if start_as_candidate and (best is None or float(best) <= start_score):
+        log.info("%s: no epoch beat the start's val/pr_auc %.4f (best %s); the start is kept", stage, start_score, best)
+        module.load_state_dict(start_state, strict=True)
+        trainer.save_checkpoint(run_dir / "checkpoints" / stage / f"start-pr_auc{start_score:.4f}.ckpt")
+        return module
+    return _best(trainer, type(module), module)
 
 
 def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
@@ -189,9 +179,9 @@ def fit_stage2(
     sequences = datamodule.sampling("sequences")
     if module.trainable:
         # Only a start taken from the 2D head is a candidate: a randomly initialised encoder is not a method.
-        if from_head and cfg.stage2.get("start_as_candidate") and sequences.has_split("val"):
-            return fit_keeping_start(cfg, module, sequences, run_dir)
-        return fit_stage(cfg, "stage2", module, sequences, cfg.stage2.max_epochs, run_dir, cfg.stage2.resume)
+        keep_start = bool(from_head and cfg.stage2.get("start_as_candidate") and sequences.has_split("val"))
+        epochs, resume = cfg.stage2.max_epochs, cfg.stage2.resume
+        return fit_stage(cfg, "stage2", module, sequences, epochs, run_dir, resume, start_as_candidate=keep_start)
     has_val = sequences.has_split("val")
     trainer = _trainer(cfg, "stage2", 0, has_val, run_dir)
     if has_val:
