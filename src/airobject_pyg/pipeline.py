@@ -180,6 +180,8 @@ def fit_stage2(
     if module.trainable:
         # Only a start taken from the 2D head is a candidate: a randomly initialised encoder is not a method.
         keep_start = bool(from_head and cfg.stage2.get("start_as_candidate") and sequences.has_split("val"))
+        if cfg.stage2.get("start_as_candidate") and not keep_start:
+            log.warning("stage2.start_as_candidate has no effect: it needs a start from the 2D head and a val split")
         epochs, resume = cfg.stage2.max_epochs, cfg.stage2.resume
         return fit_stage(cfg, "stage2", module, sequences, epochs, run_dir, resume, start_as_candidate=keep_start)
     has_val = sequences.has_split("val")
