@@ -49,10 +49,11 @@ def small_model(temporal):
     return frame_model, randomise(temporal, seed=4).eval()
 
 
-@pytest.mark.parametrize("temporal", ["tcn", "mean_of_frames", "single_frame", "attention_tcn"])
+@pytest.mark.parametrize("temporal", ["tcn", "tcn_of_frames", "mean_of_frames", "single_frame", "attention_tcn"])
 def test_streaming_descriptor_equals_the_batch_encoder(temporal):
     encoders = {
         "tcn": TCN(D_O),
+        "tcn_of_frames": TCN(D_O, normalize_frames=True),
         "mean_of_frames": MeanOfFrames(D_O),
         "attention_tcn": AttentionTCN(D_O, heads=2, attn_dim=16),
     }

@@ -197,8 +197,8 @@ class SequenceModule(_EvalMixin, L.LightningModule):
 
         The pooled TCN is ``normalize(W mean(x_s) + b)`` and the 2D head ``normalize(W' sum_frame(x_s) + b')``: with
         ``W = W'`` and ``b = 0`` the untrained stage 2 is a node-weighted 3D baseline (with ``normalize_frames`` and
-        ``b = b'``, the 3D baseline itself), so training can only start
-        from there and improve on it. Returns whether the encoder took the head's weights.
+        ``b = b'``, the 3D baseline itself), so training starts from there. Returns whether the encoder took the
+        head's weights.
         """
         head = getattr(self.frame_model, "head", None)
         init = getattr(self.temporal, "init_from_head", None)

@@ -3,7 +3,8 @@
 For the pooled TCN (docs/METHOD.md 1.6) an object's descriptor depends on its frames only through the sum of all
 their nodes' structural features and the node count, so the state holds those two and a new frame costs the same
 whatever the object has seen: the descriptor equals the batch encoder's over all the object's frames, exactly. The
-3D baseline streams the same way (the running sum of the frames' 2D descriptors) and a single-frame method needs
+3D baseline streams the same way (the running sum of the frames' 2D descriptors), as does the frame-normalised TCN
+(``normalize_frames``: the running sum of its per-frame unit terms), and a single-frame method needs
 only the last frame. Temporal encoders that cannot stream exactly (attention TCN, temporal GAT, SLP, unique
 features, SeqNet) keep the graphs of the object's last ``window`` frames and run the encoder over them: a bounded
 cost, and the descriptor of those frames only.
@@ -37,6 +38,7 @@ class FrameObservation:
         count: Its node count.
         descriptor: ``[D]`` the frame model's unit descriptor (the 2D baseline).
         keypoint_sum: ``[D_p]`` sum of its L2-normalised keypoint descriptors (the untrained floor's state).
+        frame_unit: ``[D_o]`` the frame-normalised TCN's term for this frame (`TCN.frame_units`; None otherwise).
     """
 
     graph: Data
@@ -44,6 +46,7 @@ class FrameObservation:
     count: int
     descriptor: Tensor
     keypoint_sum: Tensor | None = None
+    frame_unit: Tensor | None = None
 
 
 @dataclass
@@ -54,6 +57,7 @@ class ObjectState:
     count: int = 0
     descriptor_sum: Tensor | None = None
     keypoint_sum: Tensor | None = None
+    frame_unit_sum: Tensor | None = None
     last_descriptor: Tensor | None = None
     frames: int = 0
     window: deque = field(default_factory=deque)
@@ -69,6 +73,9 @@ class ObjectState:
         if obs.keypoint_sum is not None:
             kp = self.keypoint_sum
             self.keypoint_sum = obs.keypoint_sum.clone() if kp is None else kp + obs.keypoint_sum
+        if obs.frame_unit is not None:
+            fu = self.frame_unit_sum
+            self.frame_unit_sum = obs.frame_unit.clone() if fu is None else fu + obs.frame_unit
         self.last_descriptor = obs.descriptor
         self.frames += 1
         self.window.append(obs.graph)
@@ -132,10 +139,22 @@ class StreamingDescriber:
         if out.nodes is not None:
             sums = scatter(out.nodes.x_s.float(), batch.frame, dim=0, dim_size=frames, reduce="sum")
         keypoints = scatter(F.normalize(batch.x.float(), dim=1), batch.frame, dim=0, dim_size=frames, reduce="sum")
+        units = self.temporal.frame_units(sums) if self._frame_normalised_tcn else None
         return [
-            FrameObservation(g, None if sums is None else sums[i], counts[i], out.descriptors[i].float(), keypoints[i])
+            FrameObservation(
+                g,
+                None if sums is None else sums[i],
+                counts[i],
+                out.descriptors[i].float(),
+                keypoints[i],
+                None if units is None else units[i],
+            )
             for i, g in enumerate(graphs)
         ]
+
+    @property
+    def _frame_normalised_tcn(self) -> bool:
+        return self.method == "temporal" and type(self.temporal) is TCN and self.temporal.normalize_frames
 
     @torch.no_grad()
     def describe(self, states: list[ObjectState]) -> Tensor:
@@ -149,6 +168,8 @@ class StreamingDescriber:
         # Exact types, as `exact` says: a subclass may compute something the running sums do not give.
         if self.method == "mean_of_frames" or type(self.temporal) is MeanOfFrames:
             return F.normalize(torch.stack([s.descriptor_sum for s in states]), dim=1)
+        if self._frame_normalised_tcn:  # the mean of the per-frame unit terms, kept as a running sum
+            return F.normalize(torch.stack([s.frame_unit_sum for s in states]), dim=1)
         if type(self.temporal) is TCN:
             sums = torch.stack([s.sum_x for s in states])
             counts = torch.tensor([s.count for s in states], device=sums.device)

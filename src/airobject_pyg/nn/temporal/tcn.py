@@ -27,7 +27,7 @@ class TCN(TemporalEncoder):
     next to a default-initialised bias, and every untrained descriptor would be ``normalize(b)`` (all cosines 1),
     a collapse that training at the paper's learning rate escapes only slowly.
 
-    ``normalize_frames=True`` (beyond the paper; the real-video recipe's choice, docs/METHOD.md 6) maps each
+    ``normalize_frames=True`` (beyond the paper; the real-video recipe's choice, docs/METHOD.md 5) maps each
     frame's *sum* of ``x_s`` (the 2D head's pooling) by the same ``W x + b``, L2-normalises it, and averages the
     frames: every frame weighs the same, and the bias keeps its share on objects with few keypoints. Started from
     the 2D head (weight and bias) it is exactly the 3D baseline, which stage 2 then trains. Node-weighted pooling
@@ -51,9 +51,13 @@ class TCN(TemporalEncoder):
         self.conv = nn.Conv1d(d_o, d_o, kernel_size=1)
         self.reset_parameters()
 
+    def frame_units(self, sums: Tensor) -> Tensor:
+        """``normalize_frames``' per-frame terms: ``[F, D_o]`` frame sums of ``x_s`` -> unit rows of ``W s + b``."""
+        return F.normalize(F.linear(sums, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
+
     def _mean_of_frames(self, sums: Tensor, sequence: Tensor, num_sequences: int) -> Tensor:
-        frames = F.normalize(F.linear(sums, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
-        return F.normalize(scatter(frames, sequence, dim=0, dim_size=num_sequences, reduce="mean"), dim=1)
+        units = self.frame_units(sums)
+        return F.normalize(scatter(units, sequence, dim=0, dim_size=num_sequences, reduce="mean"), dim=1)
 
     def from_frame_sums(
         self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
@@ -72,7 +76,7 @@ class TCN(TemporalEncoder):
 
     @torch.no_grad()
     def init_from_head(self, head: nn.Module) -> bool:
-        """Take the map of a trained `FrameHead` (``head.lin``, ``D_o -> D_o``) with a zero bias.
+        """Take the map of a trained `FrameHead` (``head.lin``, ``D_o -> D_o``), with a zero bias or the head's.
 
         The pooled TCN then equals the 2D head applied to the mean of all the sequence's nodes: a node-weighted
         3D baseline (the head's bias is dropped: next to ``W`` applied to a node *mean* it would dominate). With
