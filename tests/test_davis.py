@@ -13,6 +13,8 @@ from PIL import Image
 
 import airobject_pyg
 from airobject_pyg.data.davis import DavisDataset, masks_from_labels, read_annotation
+from airobject_pyg.data.images import natural_key
+from airobject_pyg.data.pretrain.sources import UnlabelledVideos
 from airobject_pyg.data.video import DatasetError, VideoDataset
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -168,6 +170,20 @@ def test_frame_without_annotation_has_no_masks_and_numeric_order(tmp_path: Path)
     clip = DavisDataset(tmp_path).load("clip")
     assert [f.image_path.stem for f in clip.frames] == ["1", "2", "10", "11"]
     assert [sorted(f.masks) for f in clip.frames] == [[1, 2], [1, 2], [1, 2], []]
+
+
+def test_natural_key_orders_numbers_as_numbers() -> None:
+    names = ["img10", "img2", "img1", "img01", "frame_9_b", "frame_10_a", "10", "9", "b", "a2", "a10"]
+    expected = ["9", "10", "a2", "a10", "b", "frame_9_b", "frame_10_a", "img01", "img1", "img2", "img10"]
+    assert sorted(names, key=natural_key) == expected
+
+
+def test_frames_named_with_a_prefix_play_in_natural_order(tmp_path: Path) -> None:
+    stems = [f"img{t}" for t in range(1, 13)]
+    make_davis(tmp_path, stems=stems[::-1])
+    assert [f.image_path.stem for f in DavisDataset(tmp_path).load("clip").frames] == stems
+    frames = UnlabelledVideos(tmp_path / "JPEGImages").load("clip").frames  # the pre-training sources: the same
+    assert [f.image_path.stem for f in frames] == stems
 
 
 def test_mask_of_wrong_size_names_both_files(tmp_path: Path) -> None:

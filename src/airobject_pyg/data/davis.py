@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from airobject_pyg.data.images import is_hidden
+from airobject_pyg.data.images import is_hidden, natural_key
 from airobject_pyg.data.splits import Selection, select
 from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
 
@@ -82,9 +82,7 @@ def masks_from_labels(labels: np.ndarray) -> dict[int, np.ndarray]:
 
 
 def _frame_order(stems: list[str]) -> list[str]:
-    if all(s.isdigit() for s in stems):
-        return sorted(stems, key=int)
-    return sorted(stems)
+    return sorted(stems, key=natural_key)
 
 
 def _image_size(path: Path) -> tuple[int, int]:
@@ -125,10 +123,10 @@ def _warn_gaps(name: str, stems: list[str], annotations: dict[str, Path]) -> Non
 class DavisDataset:
     """Videos and instance masks in the DAVIS folder layout.
 
-    Frames are the images of ``<image_dir>/<video>/`` in order of their file stem (numerically where every stem is
-    a number); a frame's annotation is the PNG of the same stem in ``<annotation_dir>/<video>/``. A frame without an
-    annotation PNG has no masks (DAVIS-2016 and TAO-VOS annotate a subset of frames); an annotation without its
-    image is an error. Masks are decoded when a video is loaded.
+    Frames are the images of ``<image_dir>/<video>/`` in natural order of their file stem (`natural_key`: ``img2``
+    before ``img10``); a frame's annotation is the PNG of the same stem in ``<annotation_dir>/<video>/``. A frame
+    without an annotation PNG has no masks (DAVIS-2016 and TAO-VOS annotate a subset of frames); an annotation
+    without its image is an error. Masks are decoded when a video is loaded.
 
     Args:
         root: The dataset folder.

@@ -10,6 +10,7 @@ to the decoder.
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import cv2
@@ -31,6 +32,17 @@ def is_hidden(path: str | os.PathLike) -> bool:
     """Whether a file or folder is hidden (``.ipynb_checkpoints``, macOS's ``._frame.jpg`` resource forks):
     the readers skip those instead of reading them as frames or videos."""
     return Path(path).name.startswith(".")
+
+
+def natural_key(name: str) -> tuple:
+    """Sort key of frame names in natural order: runs of digits compare as numbers (``img2`` before ``img10``,
+    ``9`` before ``10``), the rest as text; names equal as numbers (``img01``, ``img1``) keep their text order.
+
+    Every reader that lists a video's frames sorts by it (`airobject_pyg.data.davis`, the tracker's frame folders,
+    the pre-training sources), so a folder plays in one order whatever reads it.
+    """
+    parts = re.split(r"(\d+)", name)  # text, digits, text, ...: even positions text, odd positions numbers
+    return tuple(int(p) if i % 2 else p for i, p in enumerate(parts)), name
 
 
 def truncation(path: Path) -> str | None:

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from airobject_pyg.data.images import is_hidden, read_image
+from airobject_pyg.data.images import is_hidden, natural_key, read_image
 from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset, file_stamp
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
@@ -213,8 +213,9 @@ class VideoFrames:
 
 
 def _images(folder: Path) -> list[Path]:
-    """A folder's image files (hidden ones skipped), sorted: the frames of a video folder."""
-    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not is_hidden(p))
+    """A folder's image files (hidden ones skipped), in natural order of their names: the frames of a video folder."""
+    files = (p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not is_hidden(p))
+    return sorted(files, key=lambda p: natural_key(p.stem))
 
 
 class UnlabelledVideos:
@@ -282,4 +283,4 @@ class UnlabelledVideos:
             if t == 0:
                 raise DatasetError(f"video {path}: OpenCV reads no frame from it")
             done.write_text(f"{t}\n")
-        return sorted(folder.glob("*.jpg"))
+        return _images(folder)
