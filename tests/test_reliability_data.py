@@ -23,7 +23,7 @@ from airobject_pyg.data.video import DatasetError
 from airobject_pyg.data.ytvis import YTVISDataset
 from airobject_pyg.features import FeatureCache
 from airobject_pyg.features.opencv import SIFT
-from airobject_pyg.io import STALE_TMP_SECONDS, atomic_write
+from airobject_pyg.io import STALE_TMP_SECONDS, atomic_path, atomic_write, leftovers
 from airobject_pyg.pipeline import extract_splits
 
 CONF = Path(__file__).resolve().parents[1] / "src" / "airobject_pyg" / "conf"
@@ -195,6 +195,30 @@ def test_leftover_temporary_files_are_cleaned_on_the_next_write(tmp_path):
     os.utime(other, (past, past))
     atomic_write(tmp_path / "a.npz", lambda f: f.write(b"x"))
     assert not old.exists() and fresh.exists() and other.exists()  # another file's leftovers wait for its write
+
+
+def test_writers_that_open_files_by_name_write_beside_and_leave_nothing_on_error(tmp_path):
+    path = tmp_path / "out" / "tracks.mp4"
+    old = os.umask(0o077)
+    try:
+        with atomic_path(path, ".mp4") as tmp:
+            assert tmp.name.startswith(".tracks.mp4.") and tmp.name.endswith(".tmp.mp4") and leftovers(path) == [tmp]
+            tmp.write_bytes(b"video")
+    finally:
+        os.umask(old)
+    assert path.read_bytes() == b"video" and path.stat().st_mode & 0o777 == 0o600 and leftovers(path) == []
+    with pytest.raises(KeyboardInterrupt), atomic_path(path, ".mp4") as tmp:
+        tmp.write_bytes(b"half")
+        raise KeyboardInterrupt
+    assert path.read_bytes() == b"video" and leftovers(path) == []
+    killed = tmp_path / "out" / ".tracks.mp4.k1ll3d.tmp.mp4"  # a killed writer's file: found, removed when stale
+    killed.touch()
+    assert leftovers(path) == [killed]
+    past = time.time() - STALE_TMP_SECONDS - 10
+    os.utime(killed, (past, past))
+    with atomic_path(path, ".mp4") as tmp:
+        tmp.write_bytes(b"again")
+    assert not killed.exists()
 
 
 class CountingSIFT(SIFT):
