@@ -24,8 +24,8 @@ from omegaconf import OmegaConf
 
 from airobject_pyg.data.davis import DavisDataset
 from airobject_pyg.sequence import collate, make_sequence
-from airobject_pyg.track import make_tracker
 from airobject_pyg.tracking import ObjectState
+from airobject_pyg.tracking.factory import make_tracker
 
 DEFAULT_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "davis2017_multi"
 

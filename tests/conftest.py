@@ -9,6 +9,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 import airobject_pyg
+from airobject_pyg import train
 
 CONF_DIR = Path(airobject_pyg.__file__).parent / "conf"
 SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -41,3 +42,13 @@ def compose_config(name: str, overrides: list[str], run_dir: Path, home: Path) -
 def tiny_home(tmp_path_factory) -> Path:
     """One data and feature cache for the session: the tiny synthetic set is generated and extracted once."""
     return tmp_path_factory.mktemp("airobject_home")
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory, tiny_home) -> Path:
+    """A tiny AirObject (TCN) stage-2 checkpoint, trained once for the tracking tests (its stage-1 checkpoint is
+    ``checkpoints/stage1/last.ckpt`` of the same run)."""
+    run = tmp_path_factory.mktemp("track_ckpt")
+    overrides = ["experiment=ablation_tcn", "data=synthetic_tiny", *SMALL_MODEL, "stage1.max_epochs=1"]
+    train.main(compose_config("train", [*overrides, "stage2.max_epochs=1"], run, tiny_home))
+    return run / "checkpoints" / "stage2" / "last.ckpt"

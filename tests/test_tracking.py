@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from conftest import SMALL_MODEL, compose_config, shared_data
+from conftest import compose_config, shared_data
 from PIL import Image
 from test_encoder import delaunay_graph, randomise
 from test_reliability_data import davis_layout
 
-from airobject_pyg import track, train
+from airobject_pyg import track
 from airobject_pyg.data.davis import DavisDataset, read_annotation
 from airobject_pyg.data.video import DatasetError
 from airobject_pyg.nn.encoder import GraphEncoder
@@ -34,6 +34,7 @@ from airobject_pyg.tracking.evaluation import (
     protocol_sequences,
     trackeval_scores,
 )
+from airobject_pyg.tracking.factory import make_tracker
 from airobject_pyg.tracking.memory import MemoryFolderError, ObjectMemory
 from airobject_pyg.tracking.video_io import AnnotatedVideo, read_masks, write_ids
 
@@ -226,14 +227,6 @@ def test_protocols_and_hidden_ids():
     assert len(orders) > 1  # the input order carries no identity
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory, tiny_home):
-    run = tmp_path_factory.mktemp("track_ckpt")
-    overrides = ["experiment=ablation_tcn", "data=synthetic_tiny", *SMALL_MODEL, "stage1.max_epochs=1"]
-    train.main(compose_config("train", [*overrides, "stage2.max_epochs=1"], run, tiny_home))
-    return run / "checkpoints" / "stage2" / "last.ckpt"
-
-
 def test_the_track_command_writes_ids_tracks_and_a_video(checkpoint, tmp_path, tiny_home):
     root = davis_layout(tmp_path / "davis", videos=("v",), frames=4, objects=3)
     overrides = [
@@ -252,13 +245,13 @@ def test_the_track_command_writes_ids_tracks_and_a_video(checkpoint, tmp_path, t
     assert set(np.unique(labels)) == {0, 1, 2, 3}
     assert (out / "tracks.mp4").stat().st_size > 0
     with pytest.raises(ValueError, match="needs checkpoint"):
-        track.make_tracker(compose_config("track", [*overrides[1:], "checkpoint=null"], tmp_path / "o2", tiny_home))
+        make_tracker(compose_config("track", [*overrides[1:], "checkpoint=null"], tmp_path / "o2", tiny_home))
 
 
 def test_streaming_tracker_on_real_frames_through_the_checkpoint(checkpoint, tmp_path, tiny_home):
     root = davis_layout(tmp_path / "davis", videos=("v",), frames=3, objects=2)
     cfg = compose_config("track", [f"checkpoint={checkpoint}", "video=x", "masks=y"], tmp_path / "o", tiny_home)
-    tracker = track.make_tracker(cfg)
+    tracker = make_tracker(cfg)
     assert isinstance(tracker.describer.temporal, TCN) and tracker.describer.exact
     videos = davis_frames(DavisDataset(root))
     assert len(videos["v"]) == 3 and [len(f.objects) for f in videos["v"]] == [2, 2, 2]
@@ -324,7 +317,7 @@ def test_the_shared_davis_sample_recovers_identities_and_the_pngs_read_back(chec
     needs_trackeval()
     data = shared_data() / "davis2017_multi"
     cfg = compose_config("track", [f"checkpoint={checkpoint}", "video=x", "masks=y"], tmp_path / "o", tiny_home)
-    observer = track.make_tracker(cfg)
+    observer = make_tracker(cfg)
     cache = ObservationCache(observer)
     (sequence,) = protocol_sequences(davis_frames(DavisDataset(data)), "revisit", segments=3)
     floor = functools.partial(

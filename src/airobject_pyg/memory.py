@@ -18,8 +18,8 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from airobject_pyg.data.images import read_image
-from airobject_pyg.track import make_tracker
 from airobject_pyg.tracking import Tracker
+from airobject_pyg.tracking.factory import make_tracker
 from airobject_pyg.tracking.memory import ObjectMemory
 from airobject_pyg.tracking.video_io import frame_files, read_masks, write_json
 
@@ -37,6 +37,7 @@ def track_video(args: argparse.Namespace, video: str, masks: str) -> Tracker:
             "window": 16,
             "min_keypoints": 3,
             "device": "cpu",
+            "bf16": False,
         }
     )
     tracker = make_tracker(cfg)

@@ -11,44 +11,14 @@ import time
 from pathlib import Path
 
 import hydra
-from hydra.utils import instantiate
 from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
 from airobject_pyg.data.images import read_image
-from airobject_pyg.pipeline import load_checkpoint
-from airobject_pyg.tracking import StreamingDescriber, Tracker
+from airobject_pyg.tracking.factory import make_tracker
 from airobject_pyg.tracking.video_io import AnnotatedVideo, frame_files, read_masks, write_ids, write_json
 
 log = logging.getLogger(__name__)
-
-
-def make_tracker(cfg: DictConfig) -> Tracker:
-    """The tracker of a config: the checkpoint's frame model, temporal encoder, backend and graph builder."""
-    if cfg.method == "iou":
-        return Tracker(None, None, None, method="iou", threshold=cfg.threshold)
-    if not cfg.checkpoint:
-        raise ValueError(f"method={cfg.method} needs checkpoint=<a trained checkpoint>")
-    module, features, graph = load_checkpoint(cfg)
-    module.eval()
-    frame_model = module.frame_model
-    fast = getattr(frame_model, "for_inference", None)
-    describer = StreamingDescriber(
-        fast() if fast is not None else frame_model,
-        getattr(module, "temporal", None),
-        cfg.method,
-        cfg.window,
-        cfg.device,
-    )
-    return Tracker(
-        describer,
-        instantiate(features["backend"]),
-        instantiate(graph),
-        method=cfg.method,
-        threshold=cfg.threshold,
-        iou_weight=cfg.iou_weight,
-        min_keypoints=cfg.min_keypoints,
-    )
 
 
 @hydra.main(config_path="conf", config_name="track", version_base="1.3")

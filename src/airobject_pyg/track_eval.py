@@ -16,13 +16,10 @@ import logging
 import time
 from pathlib import Path
 
-from hydra.utils import instantiate
-from omegaconf import OmegaConf
-
 from airobject_pyg.data.davis import DavisDataset
-from airobject_pyg.pipeline import load_checkpoint
-from airobject_pyg.tracking import StreamingDescriber, Tracker
+from airobject_pyg.tracking import Tracker
 from airobject_pyg.tracking.evaluation import ObservationCache, davis_frames, evaluate_tracker, protocol_sequences
+from airobject_pyg.tracking.factory import load_model
 from airobject_pyg.tracking.video_io import write_json
 
 log = logging.getLogger("airobject_pyg.track_eval")
@@ -50,12 +47,8 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
-    module, features, graph = load_checkpoint(OmegaConf.create({"checkpoint": args.checkpoint}))
-    module.eval()
-    fast = getattr(module.frame_model, "for_inference", None)
-    frame_model = fast() if fast is not None else module.frame_model
-    describer = StreamingDescriber(frame_model, getattr(module, "temporal", None))
-    backend, builder = instantiate(features["backend"]), instantiate(graph)
+    model = load_model(args.checkpoint)
+    describer, backend, builder = model.describer, model.backend, model.builder
     cache = ObservationCache(Tracker(describer, backend, builder))  # frame-model outputs, shared by every run
 
     val_videos = davis_frames(DavisDataset(args.val, videos=args.val_split))
