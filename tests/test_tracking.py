@@ -35,7 +35,7 @@ from airobject_pyg.tracking.evaluation import (
     trackeval_scores,
 )
 from airobject_pyg.tracking.factory import make_tracker
-from airobject_pyg.tracking.memory import MemoryFolderError, ObjectMemory
+from airobject_pyg.tracking.memory import MemoryFileError, ObjectMemory
 from airobject_pyg.tracking.video_io import AnnotatedVideo, read_masks, write_ids
 
 D_P, D_O = 8, 32
@@ -159,10 +159,9 @@ def test_mask_inputs_png_npz_and_ids_out(tmp_path):
     write_ids(tmp_path / "ids.png", palette[0], [7, 3], palette[0][0].shape)
     labels = read_annotation(tmp_path / "ids.png")
     assert set(np.unique(labels)) == {0, 3, 7} and (labels == 7).sum() == palette[0][0].sum()
-    video = AnnotatedVideo(tmp_path / "out.mp4", palette[0][0].shape)
-    for path, masks in zip(frames, palette):
-        video.add(cv2.imread(str(path)), masks, [1, 2])
-    video.close()
+    with AnnotatedVideo(tmp_path / "out.mp4", palette[0][0].shape) as video:
+        for path, masks in zip(frames, palette):
+            video.add(cv2.imread(str(path)), masks, [1, 2])
     capture = cv2.VideoCapture(str(tmp_path / "out.mp4"))
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
 
@@ -186,12 +185,13 @@ def test_memory_queries_save_and_load(tmp_path, index):
     np.testing.assert_allclose(scores, e_scores, atol=1e-5)
     memory.update(4, -desc[4], last_seen=9)
     assert memory.query(desc[4], k=1)[1][0, 0] != 4 and memory.entries[4]["last_seen"] == 9
-    loaded = ObjectMemory.load(memory.save(tmp_path / "mem"), index)
+    loaded = ObjectMemory.load(memory.save(tmp_path / "mem.npz"), index)
     np.testing.assert_array_equal(loaded.descriptors, memory.descriptors)
     assert loaded.entries == memory.entries
-    (tmp_path / "mem" / "entries.json").write_text(json.dumps({"format": 1, "dim": 16, "count": 3, "entries": []}))
-    with pytest.raises(MemoryFolderError, match="lists 3 entries of dim 16"):
-        ObjectMemory.load(tmp_path / "mem")
+    record = json.dumps({"format": 2, "dim": 16, "count": 3, "entries": []})
+    np.savez(tmp_path / "bad.npz", descriptors=memory.descriptors, record=np.array(record))
+    with pytest.raises(MemoryFileError, match="lists 3 entries of dim 16"):
+        ObjectMemory.load(tmp_path / "bad.npz")
 
 
 def needs_trackeval():
@@ -259,16 +259,15 @@ def test_streaming_tracker_on_real_frames_through_the_checkpoint(checkpoint, tmp
     assert ids[0] == [1, 2] and all(len(set(i)) == 2 for i in ids)
 
 
-def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path):
+def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path, tiny_home):
     needs_trackeval()
     from airobject_pyg import memory, track_eval
 
     val = davis_layout(tmp_path / "val", videos=("a", "b"), frames=6, objects=1)
     test = davis_layout(tmp_path / "test", videos=("c", "d"), frames=6, objects=2)
     out = tmp_path / "eval"
-    results = track_eval.main(
-        ["--checkpoint", str(checkpoint), "--val", str(val), "--test", str(test), "--segments", "2", "--out", str(out)]
-    )
+    overrides = [f"checkpoint={checkpoint}", f"val={val}", f"test={test}", "segments=2"]
+    results = track_eval.main(compose_config("track_eval", overrides, out, tiny_home))
     assert json.loads((out / "tracking.json").read_text())["iou"] == json.loads(json.dumps(results["iou"]))
     for name in track_eval.METHODS:
         assert 0 <= results[name]["test_revisit"]["HOTA"] <= 100
@@ -276,11 +275,15 @@ def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path):
     assert "| temporal+iou |" in track_eval.table(results)
 
     video, masks = str(test / "JPEGImages" / "c"), str(test / "Annotations" / "c")
-    common = ["--checkpoint", str(checkpoint), "--threshold", "0.3"]
-    built = memory.main(["build", *common, "--video", video, "--masks", masks, "--out", str(tmp_path / "mem")])
+    common = [f"checkpoint={checkpoint}", "threshold=0.3", f"video={video}", f"masks={masks}"]
+    mem = tmp_path / "mem.npz"
+    build = compose_config("memory", [*common, "command=build", f"memory={mem}"], tmp_path / "b", tiny_home)
+    built = memory.main(build)
     assert len(built) >= 2 and all(e["video"] == video for e in built.entries)
-    found = memory.main(["query", *common, "--memory", str(tmp_path / "mem"), "--video", video, "--masks", masks])
+    query = compose_config("memory", [*common, "command=query", f"memory={mem}"], tmp_path / "q", tiny_home)
+    (found,) = memory.main(query)["videos"]
     assert all(o["matches"][0]["score"] > 0.99 for o in found["objects"])  # each object finds itself first
+    assert json.loads((tmp_path / "q" / "query.json").read_text())["videos"] == [found]
 
 
 def test_the_floor_streams_the_mean_of_all_keypoint_descriptors():
@@ -303,7 +306,7 @@ def test_bad_inputs_are_named(tmp_path):
     assert scores.shape == keys.shape == (2, 0)  # an empty memory finds nothing
     with pytest.raises(ValueError, match=r"query descriptors must be \[Q, 4\]"):
         ObjectMemory(4).query(np.ones((1, 5)))
-    with pytest.raises(MemoryFolderError, match="cannot be read"):
+    with pytest.raises(MemoryFileError, match="does not exist"):
         ObjectMemory.load(tmp_path / "nothing")
     with pytest.raises(DatasetError, match=r"masks \[3, K, H, W\]|expected \[3, K, H, W\]"):
         np.savez(tmp_path / "m.npz", masks=np.zeros((2, 1, 4, 4), bool))

@@ -1,21 +1,33 @@
-"""Everything the entry points can check before they train or evaluate: a mistake costs seconds, not a stage.
+"""Everything the entry points can check before they train, evaluate or track: a mistake costs seconds, not a stage.
 
-`check_train_config` and `check_evaluate_config` run first in ``train`` and ``evaluate``; `read_checkpoint` is the
-one way the package opens a checkpoint file, so a truncated, empty or foreign file is named with the reason
-instead of surfacing as torch's "PytorchStreamReader ... miniz" or "invalid load key".
+`check_train_config` and `check_evaluate_config` run first in ``train`` and ``evaluate``; `check_track_config`,
+`check_memory_config` and `check_track_eval_config` first in ``track``, ``memory`` and ``track_eval`` (before the
+first frame: every value's type and range, every path and input, the output folders, the memory's checkpoint).
+`read_checkpoint` is the one way the package opens a checkpoint file, so a truncated, empty or foreign file is
+named with the reason instead of surfacing as torch's "PytorchStreamReader ... miniz" or "invalid load key".
 """
 
 from __future__ import annotations
 
+import importlib.util
 import pickle
+import tempfile
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from .data.davis import DavisDataset
+from .data.video import DatasetError
 from .eval.protocol import NEGATIVES
+from .io import file_sha1, leftovers
+from .tracking.memory import INDEXES, ObjectMemory
+from .tracking.streaming import METHODS as DESCRIBER_METHODS
+from .tracking.tracker import TRACK_METHODS
+from .tracking.video_io import MISSING_MASKS, VideoInput, open_video
 
 FRAME, SEQUENCE = "stage 1 (frame model)", "stage 2 (temporal encoder)"
 
@@ -184,3 +196,235 @@ def check_evaluate_config(cfg: DictConfig) -> None:
         ConfigError: As `check_train_config`.
     """
     _check_eval(cfg)
+
+
+# --- the tracking commands: track, memory, track_eval -----------------------------------------------------------
+
+TRACK_OUTPUTS = ("ids", "tracks.json", "tracks.mp4")
+QUERY_OUTPUTS = ("query.json",)
+TRACK_EVAL_OUTPUTS = ("tracking.json",)
+MEMORY_COMMANDS = ("build", "query")
+
+
+@dataclass
+class CheckedRun:
+    """What the check of a tracking command opened, for the command to use (nothing is opened twice).
+
+    Attributes:
+        videos: Each video with its masks, checked against each other.
+        earlier: Outputs of an earlier run in this run's folder, to remove before work (``overwrite=true``).
+        built_with: The memory command's record of its checkpoint (path, SHA-1, method).
+        memory: The memory a query reads.
+    """
+
+    videos: list[VideoInput] = field(default_factory=list)
+    earlier: list[Path] = field(default_factory=list)
+    built_with: dict[str, Any] | None = None
+    memory: ObjectMemory | None = None
+
+
+def _number(cfg: DictConfig, key: str, low: float, high: float | None = None, above: bool = False) -> None:
+    """``key`` is an int or float (not a bool) >= ``low`` (> with ``above``) and <= ``high``."""
+    value = OmegaConf.select(cfg, key)
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    ok = ok and (value > low if above else value >= low) and (high is None or value <= high)
+    if not ok:
+        span = f"> {low}" if above else f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ConfigError(f"{key} must be a number {span}, got {value!r}")
+
+
+def _flag(cfg: DictConfig, key: str) -> None:
+    value = OmegaConf.select(cfg, key)
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key} must be true or false, got {value!r}")
+
+
+def _choice(cfg: DictConfig, key: str, choices: tuple[str, ...]) -> None:
+    value = OmegaConf.select(cfg, key)
+    if value not in choices:
+        raise ConfigError(f"{key} must be one of {choices}, got {value!r}")
+
+
+def _device(cfg: DictConfig, key: str = "device") -> None:
+    value = OmegaConf.select(cfg, key)
+    try:
+        device = torch.device(value)
+    except (RuntimeError, TypeError) as error:
+        raise ConfigError(f"{key} must be a torch device (cpu, cuda, cuda:<n>), got {value!r}: {error}") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"{key}={value}, but no CUDA device is available here: use device=cpu")
+
+
+def _paths(cfg: DictConfig, key: str) -> list[str]:
+    """``key`` as a list of paths: one path, or a non-empty list of them."""
+    value = _plain(OmegaConf.select(cfg, key))
+    values = value if isinstance(value, list) else [value]
+    if not values or not all(isinstance(v, str) and v for v in values):
+        raise ConfigError(f"{key} must be a path or a non-empty list of paths, got {value!r}")
+    return values
+
+
+def _writable(folder: Path, what: str) -> None:
+    """Create ``folder`` if missing and write a probe file into it, or say why it cannot be written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        raise ConfigError(f"{what} {folder} cannot be written: {type(error).__name__}: {error}") from None
+
+
+def _earlier_outputs(cfg: DictConfig, names: tuple[str, ...]) -> list[Path]:
+    """This command's outputs (and their temporary files) that an earlier run left in the run folder: refused
+    unless ``overwrite=true``, which returns them for removal. The folder must be writable."""
+    folder = Path(cfg.paths.output_dir)
+    _writable(folder, "run folder (paths.output_dir)")
+    found = [folder / name for name in names if (folder / name).exists()]
+    found += [tmp for name in names for tmp in leftovers(folder / name)]
+    if found and not cfg.overwrite:
+        listed = ", ".join(f"{p.name}/ ({sum(1 for _ in p.iterdir())} files)" if p.is_dir() else p.name for p in found)
+        raise ConfigError(
+            f"run folder {folder} holds the outputs of an earlier run ({listed}); this run's would mix with them: "
+            "choose another folder (hydra.run.dir=...) or overwrite=true to replace them"
+        )
+    return found
+
+
+def _tracking_checkpoint(cfg: DictConfig, method: str) -> Path:
+    """``checkpoint`` reads and holds what ``method`` needs (a temporal encoder for ``temporal``)."""
+    if not cfg.checkpoint:
+        raise ConfigError(f"method={method} needs checkpoint=<a trained checkpoint>, got {cfg.checkpoint!r}")
+    checkpoint = read_checkpoint(cfg.checkpoint, "checkpoint")
+    if method == "temporal" and checkpoint_stage(checkpoint) != SEQUENCE:
+        raise CheckpointError(
+            f"checkpoint={cfg.checkpoint} is a {FRAME} checkpoint; method=temporal needs a {SEQUENCE} checkpoint "
+            "(or choose method=single_frame / mean_of_frames / floor)"
+        )
+    return Path(cfg.checkpoint)
+
+
+def _check_tracker(cfg: DictConfig, methods: tuple[str, ...]) -> None:
+    """The shared tracker settings (``conf/tracker/default.yaml``) and the checkpoint they need."""
+    _choice(cfg, "method", methods)
+    _number(cfg, "threshold", 0.0 if cfg.method == "iou" else -1.0, 1.0)
+    _number(cfg, "iou_weight", 0.0, 1.0)
+    _positive(cfg, "window")
+    _positive(cfg, "min_keypoints")
+    _device(cfg)
+    _flag(cfg, "bf16")
+    _flag(cfg, "overwrite")
+    if cfg.method != "iou":
+        _tracking_checkpoint(cfg, cfg.method)
+
+
+def _videos(cfg: DictConfig) -> list[VideoInput]:
+    """Every ``video`` / ``masks`` pair, opened and checked against each other (`open_video`)."""
+    _choice(cfg, "missing_masks", MISSING_MASKS)
+    videos, masks = _paths(cfg, "video"), _paths(cfg, "masks")
+    if len(videos) != len(masks):
+        raise ConfigError(f"video and masks pair up: got {len(videos)} videos and {len(masks)} masks")
+    return [open_video(v, m, cfg.missing_masks) for v, m in zip(videos, masks)]
+
+
+def check_track_config(cfg: DictConfig) -> CheckedRun:
+    """Refuse a ``track`` config before the first frame: values of the right type and range, the checkpoint, the
+    video and its masks (counts, sizes, names: `airobject_pyg.tracking.video_io.open_video`), one video, a
+    writable run folder without an earlier run's outputs (unless ``overwrite=true``).
+
+    Raises:
+        ConfigError: A value is out of range or of the wrong type, the run folder is unwritable or holds outputs.
+        CheckpointError: The checkpoint cannot be used for the method.
+        DatasetError: The frames or masks are missing, unreadable or disagree.
+    """
+    _check_tracker(cfg, TRACK_METHODS)
+    _flag(cfg, "video_out")
+    _number(cfg, "fps", 0, above=True)
+    if OmegaConf.is_list(cfg.video) or OmegaConf.is_list(cfg.masks):
+        raise ConfigError(f"track follows one video: give video=<frames dir> masks=<masks>, got video={cfg.video}")
+    videos = _videos(cfg)
+    return CheckedRun(videos, _earlier_outputs(cfg, TRACK_OUTPUTS))
+
+
+def check_memory_config(cfg: DictConfig) -> CheckedRun:
+    """Refuse a ``memory`` config before the first frame: as `check_track_config` for every video, plus the index
+    (FAISS installed), ``k``, and the memory: for ``build`` a writable place that holds no memory (unless
+    ``overwrite=true``), for ``query`` a memory that reads and was built with this checkpoint (its SHA-1) and method.
+
+    Raises:
+        ConfigError: As `check_track_config`; a memory exists (build) or was built with another checkpoint or
+            method (query).
+        MemoryFileError: The memory to query cannot be read.
+    """
+    _choice(cfg, "command", MEMORY_COMMANDS)
+    _check_tracker(cfg, DESCRIBER_METHODS)
+    _choice(cfg, "index", INDEXES)
+    if cfg.index == "faiss" and importlib.util.find_spec("faiss") is None:
+        raise ConfigError("index=faiss needs faiss-cpu: pip install -e '.[tracking]'")
+    if not isinstance(cfg.memory, str) or not cfg.memory:
+        raise ConfigError(f"memory must be the memory file's path, got {cfg.memory!r}")
+    path = Path(cfg.memory)
+    built_with = {"checkpoint": str(cfg.checkpoint), "sha1": file_sha1(cfg.checkpoint), "method": cfg.method}
+    videos = _videos(cfg)
+    if cfg.command == "build":
+        if path.is_dir():
+            raise ConfigError(f"memory={path} is a folder; a memory is one file (e.g. memory={path / 'objects.npz'})")
+        if path.exists() and not cfg.overwrite:
+            raise ConfigError(
+                f"memory={path} exists; build does not replace a memory silently: choose another file, or "
+                "overwrite=true to replace it (once the new memory is complete)"
+            )
+        _writable(path.parent, "memory folder")
+        _writable(Path(cfg.paths.output_dir), "run folder (paths.output_dir)")
+        return CheckedRun(videos, [], built_with)
+    _positive(cfg, "k")
+    memory = ObjectMemory.load(path, cfg.index)
+    recorded = memory.built_with
+    if recorded.get("sha1") != built_with["sha1"]:
+        raise ConfigError(
+            f"memory={path} was built with checkpoint {recorded.get('checkpoint')} (SHA-1 {recorded.get('sha1')}, "
+            f"{memory.dim}-D descriptors), but checkpoint={cfg.checkpoint} is another file (SHA-1 "
+            f"{built_with['sha1']}): descriptors of other weights are not comparable; query with the memory's "
+            "checkpoint, or build a memory with this one"
+        )
+    if recorded.get("method") != cfg.method:
+        raise ConfigError(
+            f"memory={path} holds method={recorded.get('method')} descriptors, but method={cfg.method}: query with "
+            f"method={recorded.get('method')}"
+        )
+    return CheckedRun(videos, _earlier_outputs(cfg, QUERY_OUTPUTS), built_with, memory)
+
+
+def _davis_videos(root: str, key: str, split: str | None = None) -> DavisDataset:
+    """A DAVIS root whose every selected video has an annotation folder with PNGs of its frames."""
+    dataset = DavisDataset(root, videos=split)
+    for name in dataset.names():
+        folder = dataset.annotation_dir / name
+        frames = {p.stem for p in (dataset.image_dir / name).iterdir()}
+        annotated = [p for p in folder.glob("*.png") if p.stem in frames] if folder.is_dir() else []
+        if not annotated:
+            raise DatasetError(
+                f"{key}={root}: video {name!r} has no annotations ({folder} "
+                f"{'holds no PNG of its frames' if folder.is_dir() else 'does not exist'}); track_eval scores "
+                "against them"
+            )
+    return dataset
+
+
+def check_track_eval_config(cfg: DictConfig) -> CheckedRun:
+    """Refuse a ``track_eval`` config before any video is read: a stage-2 checkpoint, ``segments``, the device,
+    the validation and test roots (every video annotated), a writable run folder without an earlier
+    ``tracking.json`` (unless ``overwrite=true``).
+
+    Raises:
+        ConfigError: A value is out of range or of the wrong type, the run folder is unwritable or holds outputs.
+        CheckpointError: The checkpoint is not a stage-2 checkpoint.
+        DatasetError: A root, split file or video's annotations are missing.
+    """
+    _tracking_checkpoint(cfg, "temporal")
+    _positive(cfg, "segments")
+    _device(cfg)
+    _flag(cfg, "bf16")
+    _flag(cfg, "overwrite")
+    _davis_videos(cfg.val, "val", cfg.val_split)
+    _davis_videos(cfg.test, "test")
+    return CheckedRun([], _earlier_outputs(cfg, TRACK_EVAL_OUTPUTS))

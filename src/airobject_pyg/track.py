@@ -1,52 +1,73 @@
 """`python -m airobject_pyg.track checkpoint=<ckpt> video=<frames dir> masks=<masks>`: identities across a video.
 
-Writes into the run directory ``ids/<stem>.png`` (DAVIS palette, index = identity), ``tracks.json`` (per identity:
-frames, boxes, assignment scores, first and last seen) and ``tracks.mp4`` (the frames with coloured masks and ids).
+Writes into the run directory ``ids/<stem>.png`` (pixel value = identity: a DAVIS palette PNG, or 16-bit where a
+frame holds an identity above 254), ``tracks.json`` (per identity: frames, boxes, assignment scores, first and last
+seen; written last) and ``tracks.mp4`` (the frames with coloured masks and ids). Everything is checked before the
+first frame (`airobject_pyg.checks.check_track_config`); a run that fails or is interrupted removes what it wrote.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from pathlib import Path
 
 import hydra
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
+from airobject_pyg.checks import TRACK_OUTPUTS, check_track_config
 from airobject_pyg.data.images import read_image
+from airobject_pyg.io import remove_outputs
 from airobject_pyg.tracking.factory import make_tracker
-from airobject_pyg.tracking.video_io import AnnotatedVideo, frame_files, read_masks, write_ids, write_json
+from airobject_pyg.tracking.video_io import AnnotatedVideo, write_ids, write_json
 
 log = logging.getLogger(__name__)
 
 
 @hydra.main(config_path="conf", config_name="track", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
+    checked = check_track_config(cfg)  # every value and input, before the model is read or a frame tracked
+    if cfg.print_config:
+        log.info("config:\n%s", OmegaConf.to_yaml(cfg))
+    (video,) = checked.videos
     tracker = make_tracker(cfg)
     out = Path(cfg.paths.output_dir)
-    frames = frame_files(cfg.video)
-    first = read_image(frames[0], color=True)
-    video = AnnotatedVideo(out / "tracks.mp4", first.shape[:2], cfg.fps) if cfg.video_out else None
+    if checked.earlier:
+        log.info("overwrite=true: removing the earlier run's %s", ", ".join(p.name for p in checked.earlier))
+        remove_outputs(checked.earlier)
     start = time.perf_counter()
-    bar = tqdm(zip(frames, read_masks(cfg.masks, frames, Path(cfg.video).name)), total=len(frames), unit="frame")
-    for path, masks in bar:
-        grey = read_image(path)  # decoded to grey as the training features were (not converted from colour)
-        ids = tracker.step(grey, masks)
-        write_ids(out / "ids" / f"{path.stem}.png", masks, ids, grey.shape)
-        if video is not None:
-            video.add(read_image(path, color=True), masks, ids)
-        bar.set_postfix(identities=tracker.stats.identities)
-    if video is not None:
-        video.close()
-    seconds = time.perf_counter() - start
-    record = {"method": cfg.method, "checkpoint": cfg.checkpoint, "video": str(cfg.video), "objects": tracker.summary()}
-    write_json(out / "tracks.json", record)
+    try:
+        with contextlib.ExitStack() as stack:
+            annotated = None
+            if cfg.video_out:
+                annotated = stack.enter_context(AnnotatedVideo(out / "tracks.mp4", video.size, cfg.fps))
+            bar = tqdm(video, total=len(video), unit="frame")
+            for path, masks in bar:
+                grey = read_image(path)  # decoded to grey as the training features were (not converted from colour)
+                ids = tracker.step(grey, masks)
+                write_ids(out / "ids" / f"{path.stem}.png", masks, ids, grey.shape)
+                if annotated is not None:
+                    annotated.add(read_image(path, color=True), masks, ids)
+                bar.set_postfix(identities=tracker.stats.identities)
+        seconds = time.perf_counter() - start
+        record = {
+            "method": cfg.method,
+            "checkpoint": cfg.checkpoint,
+            "video": str(cfg.video),
+            "objects": tracker.summary(),
+        }
+        write_json(out / "tracks.json", record)
+    except BaseException:
+        remove_outputs([out / name for name in TRACK_OUTPUTS])
+        log.error("track stopped after %d of %d frames; its outputs were removed", tracker.stats.frames, len(video))
+        raise
     log.info(
         "%d frames in %.1f s (%.1f frames/s): %d identities, %d object-frames untracked (too few keypoints); %s",
-        len(frames),
+        len(video),
         seconds,
-        len(frames) / max(seconds, 1e-9),
+        len(video) / max(seconds, 1e-9),
         tracker.stats.identities,
         tracker.stats.untracked,
         out,

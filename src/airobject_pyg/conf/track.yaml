@@ -1,34 +1,23 @@
 # python -m airobject_pyg.track checkpoint=<stage-2 ckpt> video=<frames dir> masks=<masks> [method=...]
-# Global tracking: per-frame class-agnostic instance masks (ids ignored) in; per-frame id PNGs (DAVIS palette),
-# tracks.json and an annotated mp4 out, in the run directory.
+# Global tracking: per-frame class-agnostic instance masks (ids ignored) in; per-frame id PNGs, tracks.json and an
+# annotated mp4 out, in the run directory. Every value and input is checked before the first frame
+# (airobject_pyg.checks.check_track_config).
 defaults:
   - _self_
+  - tracker: default
   - paths: default
 
-# A stage-2 checkpoint (stage 1 for method=single_frame / mean_of_frames; none for method=iou).
-checkpoint: null
-# The video's frames: a folder of .jpg images (DAVIS layout: JPEGImages/<video>).
+# The video's frames: a folder of .jpg images (DAVIS layout: JPEGImages/<video>), played in natural name order.
 video: ???
 # The instance masks: a folder of PNGs, an .npz [T, K, H, W] or a YouTube-VIS .json (airobject_pyg.tracking.video_io).
 masks: ???
-# temporal (streaming AirObject), single_frame (the 2D descriptor of each frame), mean_of_frames (3D baseline),
-# floor (the mean of the object's keypoint descriptors, untrained), iou (mask IoU with each object's last mask:
-# the classic baseline, no model).
-method: temporal
-# Smallest assignment score that continues an identity; below it a new identity starts. The defaults (0.4 with
-# iou_weight 0.5) are what track_eval chose on the DAVIS-2016 validation videos (README, Tracking).
-threshold: 0.4
-# Gating: score = (1 - iou_weight) * cosine + iou_weight * mask IoU with the object's last mask.
-iou_weight: 0.5
-# Frames kept per object for temporal encoders that cannot stream exactly (all but the TCN).
-window: 16
-min_keypoints: 3
-# Write the annotated mp4 (frames per second of the video).
+# A frame without a mask file: error (refused before work), or empty (tracked as a frame with no objects; counted).
+missing_masks: error
+# Write the annotated mp4 (true or false), at fps frames per second (> 0).
 video_out: true
 fps: 10
-device: cpu
-# bf16 autocast for the frame model (CPUs with AMX, GPUs); the object states stay float32.
-bf16: false
+# A run directory that holds an earlier run's outputs (ids/, tracks.json, tracks.mp4) is refused; true removes them.
+overwrite: false
 print_config: false
 
 hydra:

@@ -24,6 +24,7 @@ import numpy as np
 
 from airobject_pyg.data.davis import DavisDataset
 from airobject_pyg.data.images import read_image
+from airobject_pyg.data.video import DatasetError
 from airobject_pyg.tracking.tracker import Tracker, mask_iou
 
 PROTOCOLS = ("continuous", "revisit")
@@ -38,10 +39,19 @@ class GroundTruthFrame:
 
 
 def davis_frames(dataset: DavisDataset, names: Sequence[str] | None = None) -> dict[str, list[GroundTruthFrame]]:
-    """Per video, its frames with ground-truth objects; ids are made unique across videos (``video * 1000 + id``)."""
+    """Per video, its frames with ground-truth objects; ids are made unique across videos (``video * 1000 + id``).
+
+    Raises:
+        DatasetError: A video has no object in any frame (nothing to score; its annotations are missing or empty).
+    """
     out = {}
     for v, name in enumerate(names or dataset.names()):
         video = dataset.load(name)
+        if not video.object_ids:
+            raise DatasetError(
+                f"DAVIS video {name!r} of {dataset.root}: no object in any of its {len(video.frames)} frames' "
+                f"annotations ({dataset.annotation_dir / name}); a video to score needs its ground truth"
+            )
         out[name] = [
             GroundTruthFrame(f.image_path, [(v * 1000 + obj, m) for obj, m in sorted(f.masks.items())])
             for f in video.frames

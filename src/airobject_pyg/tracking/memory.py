@@ -1,18 +1,22 @@
-"""An object memory across videos: unit descriptors with metadata, cosine top-k queries, saved to a folder.
+"""An object memory across videos: unit descriptors with metadata, cosine top-k queries, saved as one file.
 
 Exact search by default (one matrix product); ``index="faiss"`` uses FAISS (`faiss-cpu`, the ``[tracking]``
 extra) with an exact inner-product index (``IndexFlatIP`` on unit vectors: the same cosine), the form that scales
 to large memories and that FAISS can swap for an approximate index. Entries are added, or updated in place as a
 tracker follows an object further.
 
-On disk: ``<dir>/descriptors.npy`` (float32 ``[N, D]``) and ``<dir>/entries.json`` (the metadata, the
-dimension), each written atomically; `ObjectMemory.load` checks that they agree.
+On disk a memory is one ``.npz`` file, written to a temporary file beside it and renamed into place
+(`airobject_pyg.io.atomic_write`), so a reader finds the previous memory or the new one whole, whenever the writer
+is stopped: ``descriptors`` (float32 ``[N, D]``) and ``record`` (JSON text: the format, the width ``dim``, the
+``count``, the ``entries`` and ``built_with``, what the descriptors were computed with, e.g. the checkpoint's
+SHA-1, which a query compares with its own). `ObjectMemory.load` checks that the two agree.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +25,11 @@ import numpy as np
 from airobject_pyg.io import atomic_write
 
 INDEXES = ("exact", "faiss")
-FORMAT = 1
+FORMAT = 2
 
 
-class MemoryFolderError(ValueError):
-    """A memory folder that cannot be read: the message names the file and the problem."""
+class MemoryFileError(ValueError):
+    """A memory file that cannot be read: the message names the file and the problem."""
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -42,9 +46,11 @@ class ObjectMemory:
     Args:
         dim: Descriptor width.
         index: ``"exact"`` (numpy matrix product) or ``"faiss"`` (FAISS exact inner-product index).
+        built_with: What the descriptors are computed with (JSON-able; saved with the memory): descriptors of
+            another model are not comparable with them.
     """
 
-    def __init__(self, dim: int, index: str = "exact") -> None:
+    def __init__(self, dim: int, index: str = "exact", built_with: dict[str, Any] | None = None) -> None:
         if index not in INDEXES:
             raise ValueError(f"index must be one of {INDEXES}, got {index!r}")
         if index == "faiss":
@@ -53,6 +59,7 @@ class ObjectMemory:
             except ImportError as error:
                 raise ImportError("index='faiss' needs faiss-cpu: pip install -e '.[tracking]'") from error
         self.dim, self.index = int(dim), index
+        self.built_with = dict(built_with or {})
         self.descriptors = np.zeros((0, self.dim), np.float32)
         self.entries: list[dict[str, Any]] = []
         self._faiss = None
@@ -83,7 +90,13 @@ class ObjectMemory:
 
     def query(self, descriptors: np.ndarray, k: int = 5) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` most similar entries of each query: ``(scores [Q, k'], keys [Q, k'])``, best first, with
-        ``k' = min(k, len(memory))``; cosine similarity."""
+        ``k' = min(k, len(memory))``; cosine similarity.
+
+        Raises:
+            ValueError: ``k`` is not an integer >= 1, or the descriptors are not ``[Q, dim]``.
+        """
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
         queries = _unit(descriptors)
         if queries.shape[1] != self.dim:
             raise ValueError(f"query descriptors must be [Q, {self.dim}], got {queries.shape}")
@@ -102,34 +115,51 @@ class ObjectMemory:
         keys = np.argsort(-scores, axis=1, kind="stable")[:, :k]
         return np.take_along_axis(scores, keys, axis=1), keys
 
-    def save(self, folder: str | os.PathLike) -> Path:
-        """Write the memory into ``folder`` (atomically, file by file)."""
-        folder = Path(folder)
-        atomic_write(folder / "descriptors.npy", lambda f: np.save(f, self.descriptors))
-        record = {"format": FORMAT, "dim": self.dim, "count": len(self), "entries": self.entries}
-        text = json.dumps(record, indent=1) + "\n"
-        atomic_write(folder / "entries.json", lambda f: f.write(text.encode()))
-        return folder
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the memory as one file (atomically: the previous file stays whole until the new one replaces it)."""
+        record = {
+            "format": FORMAT,
+            "dim": self.dim,
+            "count": len(self),
+            "built_with": self.built_with,
+            "entries": self.entries,
+        }
+        text = np.array(json.dumps(record))
+        return atomic_write(path, lambda f: np.savez(f, descriptors=self.descriptors, record=text))
 
     @classmethod
-    def load(cls, folder: str | os.PathLike, index: str = "exact") -> ObjectMemory:
+    def load(cls, path: str | os.PathLike, index: str = "exact") -> ObjectMemory:
         """Read a memory written by `save`.
 
         Raises:
-            MemoryFolderError: A file is missing or unreadable, or the two disagree.
+            MemoryFileError: The file is missing, unreadable or not a memory, a folder of the earlier two-file
+                layout (it records no checkpoint), or its record and descriptors disagree.
         """
-        folder = Path(folder)
-        try:
-            record = json.loads((folder / "entries.json").read_text())
-            descriptors = np.load(folder / "descriptors.npy", allow_pickle=False)
-        except (OSError, ValueError) as error:
-            raise MemoryFolderError(f"memory {folder}: cannot be read ({type(error).__name__}: {error})") from error
-        if record.get("format") != FORMAT or descriptors.shape != (record.get("count"), record.get("dim")):
-            raise MemoryFolderError(
-                f"memory {folder}: entries.json lists {record.get('count')} entries of dim {record.get('dim')} "
-                f"(format {record.get('format')}), descriptors.npy holds {list(descriptors.shape)}"
+        path = Path(path)
+        if path.is_dir():
+            old = " of the earlier layout (descriptors.npy + entries.json)" if (path / "entries.json").is_file() else ""
+            raise MemoryFileError(
+                f"memory {path} is a folder{old}; a memory is one file written by `memory command=build` and records "
+                "the checkpoint it was built with: build it again"
             )
-        memory = cls(record["dim"], index)
+        if not path.is_file():
+            raise MemoryFileError(f"memory {path} does not exist")
+        with path.open("rb") as handle:
+            if handle.read(4) != b"PK\x03\x04":
+                raise MemoryFileError(f"memory {path} is not a memory file (not an .npz archive)")
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                descriptors, record = npz["descriptors"], json.loads(str(npz["record"]))
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as error:
+            reason = f"{type(error).__name__}: {error}"
+            raise MemoryFileError(f"memory {path}: cannot be read as a memory ({reason})") from None
+        if record.get("format") != FORMAT or descriptors.shape != (record.get("count"), record.get("dim")):
+            raise MemoryFileError(
+                f"memory {path}: its record lists {record.get('count')} entries of dim {record.get('dim')} "
+                f"(format {record.get('format')}, this version reads {FORMAT}), its descriptors are "
+                f"{list(descriptors.shape)}"
+            )
+        memory = cls(record["dim"], index, record.get("built_with"))
         memory.descriptors = descriptors.astype(np.float32)
         memory.entries = list(record["entries"])
         return memory
