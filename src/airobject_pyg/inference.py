@@ -49,6 +49,11 @@ class Descriptors:
 FLOOR_NAME = "baseline_mean_descriptor"
 """Results name of the untrained floor: what any trained method must beat to have learned something."""
 
+CROP_FLOOR_NAMES = {"crop": "baseline_crop_embedding", "crop_masked": "baseline_crop_masked"}
+"""Results names of the second untrained floor, by the batch attribute it is the mean of: an ImageNet CNN's
+embedding of the object's box crop (and of the crop with the background masked out), what a user would compute
+instead (`airobject_pyg.features.crops`). Reported when the features carry crop embeddings (``features.crops``)."""
+
 
 def mean_descriptor(batch: Batch) -> Tensor:
     """The untrained floor: the mean of an item's L2-normalised keypoint descriptors (all its frames), L2.
@@ -57,6 +62,18 @@ def mean_descriptor(batch: Batch) -> Tensor:
         ``batch.x`` ``[N, D_p]`` -> ``[B, D_p]``, one unit row per item.
     """
     mean = scatter(F.normalize(batch.x.float(), dim=1), batch.batch, dim=0, dim_size=batch.num_graphs, reduce="mean")
+    return F.normalize(mean, dim=1)
+
+
+def mean_of_frame_rows(rows: Tensor, batch: Batch) -> Tensor:
+    """The crop floor's pooling: the mean of an item's L2-normalised per-frame rows (e.g. ``batch.crop``), L2.
+
+    Shapes:
+        rows ``[F, C]`` (one per frame of the batch) -> ``[B, C]``, one unit row per item.
+    """
+    mean = scatter(
+        F.normalize(rows.float(), dim=1), frame_to_sequence(batch), dim=0, dim_size=batch.num_graphs, reduce="mean"
+    )
     return F.normalize(mean, dim=1)
 
 
@@ -78,7 +95,7 @@ class Describer:
             paper's "3D baseline" when the frame model is AirCode.
         bf16: Run the encoders under bf16 autocast (CPU AMX / GPU).
         floor_name: Results name of the untrained floor (`mean_descriptor`), reported beside every model so that a
-            reader sees what training adds; ``None`` to skip.
+            reader sees what training adds; ``None`` to skip (the crop floors, `CROP_FLOOR_NAMES`, too).
     """
 
     def __init__(
@@ -126,6 +143,11 @@ class Describer:
             result[self.mean_name] = Descriptors(mean, batch.obj, batch.video, batch.side)
         if self.floor_name:
             result[self.floor_name] = Descriptors(mean_descriptor(batch), batch.obj, batch.video, batch.side)
+            for key, name in CROP_FLOOR_NAMES.items():
+                if key in batch:
+                    result[name] = Descriptors(
+                        mean_of_frame_rows(batch[key], batch), batch.obj, batch.video, batch.side
+                    )
         if seq_desc is not None:
             result[self.temporal_name] = Descriptors(seq_desc.float(), batch.obj, batch.video, batch.side)
         return result

@@ -34,6 +34,12 @@ def seed_and_log(cfg: DictConfig) -> None:
         log.info("config:\n%s", OmegaConf.to_yaml(cfg, resolve=False))
 
 
+def make_features(features: Any) -> tuple[Any, Any]:
+    """The keypoint backend and the crop embedder (None when ``features.crops`` is empty) of a features config."""
+    crops = features.get("crops")
+    return instantiate(features["backend"]), instantiate(crops) if crops else None
+
+
 def make_datamodule(
     cfg: DictConfig, features: Any = None, graph: Any = None, data: Any = None, overrides: Any = None
 ) -> VideoObjectDataModule:
@@ -44,13 +50,13 @@ def make_datamodule(
     """
     node = cfg.datamodule
     data = cfg.data if data is None else data
-    backend = instantiate(features["backend"] if features is not None else node.backend)
+    backend, crops = make_features(features if features is not None else cfg.features)
     builder = instantiate(graph if graph is not None else node.builder)
     kwargs = {k: resolved(node[k]) for k in node if k not in ("_target_", "backend", "builder")}
     kwargs |= {"name": data.name, **(resolved(overrides) or {})}
     cls = get_class(node._target_)
     splits = {k: functools.partial(instantiate, v) for k, v in data.splits.items() if v is not None}
-    return cls(splits=splits, backend=backend, builder=builder, **kwargs)
+    return cls(splits=splits, backend=backend, builder=builder, crops=crops, **kwargs)
 
 
 def _trainer(cfg: DictConfig, stage: str, max_epochs: int, has_val: bool, run_dir: Path) -> L.Trainer:
@@ -273,7 +279,7 @@ def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractS
         ValueError: ``features.dim`` differs from the backend's descriptor dimension.
     """
     shard, num_shards = extract_share(cfg.get("shard"), cfg.get("num_shards"))
-    backend = instantiate(cfg.features.backend)
+    backend, crops = make_features(cfg.features)
     if int(cfg.features.dim) != backend.dim:
         raise ValueError(
             f"features.dim is {cfg.features.dim} but {type(backend).__name__} gives {backend.dim}-D descriptors"
@@ -285,7 +291,7 @@ def extract_splits(cfg: DictConfig, progress: bool = True) -> dict[str, ExtractS
             continue
         dataset = instantiate(cfg.data.splits[split])
         cache = FeatureCache.for_dataset(
-            cfg.paths.cache_dir, backend, cfg.data.name, dataset, bad_frames=cfg.get("bad_frames", "error")
+            cfg.paths.cache_dir, backend, cfg.data.name, dataset, bad_frames=cfg.get("bad_frames", "error"), crops=crops
         )
         results[split] = cache.extract(dataset, progress=progress, shard=shard, num_shards=num_shards)
     return results

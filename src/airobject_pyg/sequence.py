@@ -21,6 +21,8 @@ class ObjectSequence(Data):
         num_frames: Number of frames (int).
         obj: Object label ``[1]``, unique across the dataset (positives share it).
         video: Video label ``[1]`` (negatives of the paper's protocol share it).
+        crop, crop_masked: Optional object-level embeddings, one row per frame ``[num_frames, C]`` (the crop
+            embeddings of `airobject_pyg.features.crops`; in a `Batch`, ``[F, C]`` in frame order).
 
     The node-to-frame attribute is called ``frame`` and not ``frame_index``: PyG shifts every attribute whose name
     contains ``index`` by the node count when batching.
@@ -32,10 +34,22 @@ class ObjectSequence(Data):
         return super().__inc__(key, value, *args, **kwargs)
 
 
+FRAME_ATTRS = ("crop", "crop_masked")
+"""Object-level attributes of a frame graph (``[1, C]``) that a sequence stacks into one row per frame."""
+
+
 def make_sequence(frames: Sequence[Data], obj: int, video: int) -> ObjectSequence:
-    """Concatenate single-frame object graphs (each with ``x``, ``pos``, ``edge_index``) into one sequence."""
+    """Concatenate single-frame object graphs (each with ``x``, ``pos``, ``edge_index``, optionally the
+    `FRAME_ATTRS`, which every frame must then have) into one sequence."""
     if len(frames) == 0:
         raise ValueError("make_sequence needs at least one frame graph, got none")
+    per_frame = {}
+    for key in FRAME_ATTRS:
+        present = [key in g for g in frames]
+        if any(present) and not all(present):
+            raise ValueError(f"make_sequence: {sum(present)} of {len(frames)} frame graphs have {key!r}; all or none")
+        if all(present):
+            per_frame[key] = torch.cat([g[key] for g in frames])
     xs, poss, edges, frame = [], [], [], []
     offset = 0
     for t, g in enumerate(frames):
@@ -52,6 +66,7 @@ def make_sequence(frames: Sequence[Data], obj: int, video: int) -> ObjectSequenc
         num_frames=len(frames),
         obj=torch.tensor([obj]),
         video=torch.tensor([video]),
+        **per_frame,
     )
 
 

@@ -6,6 +6,7 @@ import random
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch.utils.data import Sampler
 from torch_geometric.data import Data
@@ -91,6 +92,8 @@ def build_tracks(videos, builder, min_keypoints: int = MIN_KEYPOINTS) -> tuple[l
                 if graph is None:
                     stats.empty += 1
                     continue
+                for key, embedding in points.embeddings.items():  # object-level inputs: one row per frame graph
+                    graph[key] = torch.from_numpy(np.asarray(embedding, dtype=np.float32)).view(1, -1)
                 frames.append(t)
                 graphs.append(graph)
         for object_id in sorted(per_object):

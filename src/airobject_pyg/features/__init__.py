@@ -1,4 +1,5 @@
-"""Keypoint backends (SIFT, ORB + TEBLID, SuperPoint, XFeat) and the per-video extraction cache."""
+"""Keypoint backends (SIFT, ORB + TEBLID, SuperPoint, XFeat, semantic keypoints from an ImageNet CNN), the crop
+embedding, and the per-video extraction cache."""
 
 from airobject_pyg.features.base import KeypointBackend, check_image, keep_strongest
 from airobject_pyg.features.cache import (
@@ -12,12 +13,19 @@ from airobject_pyg.features.cache import (
     object_points,
     settings_key,
 )
+from airobject_pyg.features.cnn import EfficientNetLite
+from airobject_pyg.features.crops import CropEmbedder
 from airobject_pyg.features.opencv import SIFT, ORBTeblid
+from airobject_pyg.features.semantic import GridKeypoints, SemanticKeypoints
 from airobject_pyg.features.superpoint import SuperPoint, SuperPointNet
 from airobject_pyg.features.xfeat import XFeat
 
 __all__ = [
     "CacheError",
+    "CropEmbedder",
+    "EfficientNetLite",
+    "GridKeypoints",
+    "SemanticKeypoints",
     "ExtractStats",
     "FeatureCache",
     "KeypointBackend",

@@ -4,7 +4,8 @@ Layout: ``<cache_dir>/<backend name>-<hash of its settings>/<dataset>/<video>.np
 ``<cache_dir>/<backend name>-<hash>/settings.json`` (the backend's name, dim and settings, for people); ``<dataset>``
 is the data config's name plus a hash of the dataset's root (`FeatureCache.for_dataset`). Each video
 file holds, for every frame and every object whose mask is non-empty there, the keypoints inside the mask (pixels),
-their descriptors and the mask's box, as flat arrays plus offsets.
+their descriptors and the mask's box, as flat arrays plus offsets; with a crop embedder (`CropEmbedder`, whose
+settings then join the hash) also each object's box-crop and masked-crop embeddings (``crop``, ``crop_masked``).
 
 Staleness: each video file records the reader's ``fingerprint`` of what the video was read from (image and mask
 files' sizes and modification times, or the video's entries in a JSON file, `airobject_pyg.data.video`); a file
@@ -33,7 +34,7 @@ import os
 import time
 import warnings
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,7 @@ from tqdm.auto import tqdm
 from airobject_pyg.data.images import UnreadableImageError, read_image
 from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset, fingerprint
 from airobject_pyg.features.base import KeypointBackend
+from airobject_pyg.features.crops import CROP_KEYS, CropEmbedder
 from airobject_pyg.graphs import mask_box, points_in_mask
 from airobject_pyg.io import atomic_write
 
@@ -80,11 +82,14 @@ class ObjectPoints:
             M may be 0: a non-empty mask with no keypoint in it.
         descriptors: Their descriptors, float32 ``[M, D]``.
         box: The mask's bounding box ``(x0, y0, x1, y1)``: inclusive pixel extents (`airobject_pyg.graphs.mask_box`).
+        embeddings: Object-level embeddings by name (`CROP_KEYS`: the unit box-crop and masked-crop embeddings,
+            float32 ``[C]`` each), empty without a crop embedder.
     """
 
     keypoints: np.ndarray
     descriptors: np.ndarray
     box: Box
+    embeddings: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.keypoints)
@@ -143,9 +148,11 @@ class ExtractStats:
         self.keypoints += sum(len(p) for p in points.values())
 
 
-def settings_key(backend: KeypointBackend) -> str:
-    """``<backend name>-<first 12 hex digits of the SHA-1 of its settings as sorted JSON>``."""
-    text = json.dumps(backend.settings(), sort_keys=True)
+def settings_key(backend: KeypointBackend, crops: CropEmbedder | None = None) -> str:
+    """``<backend name>-<first 12 hex digits of the SHA-1 of its settings as sorted JSON>`` (with a crop embedder,
+    of ``{"backend": <its settings>, "crops": <the embedder's>}``)."""
+    settings = backend.settings() if crops is None else {"backend": backend.settings(), "crops": crops.settings()}
+    text = json.dumps(settings, sort_keys=True)
     return f"{backend.name}-{hashlib.sha1(text.encode()).hexdigest()[:12]}"
 
 
@@ -176,28 +183,44 @@ def object_points(
     return result
 
 
-def _read_frame(frame: Frame, image_size: tuple[int, int]) -> np.ndarray:
-    """A frame's grey image, checked against the video's size and the sizes of its masks."""
-    image = read_image(frame.image_path)
-    if image.shape != tuple(image_size):
+def _read_frame(frame: Frame, image_size: tuple[int, int], color: bool = False) -> np.ndarray:
+    """A frame's grey (or BGR) image, checked against the video's size and the sizes of its masks."""
+    image = read_image(frame.image_path, color=color)
+    if image.shape[:2] != tuple(image_size):
         raise DatasetError(
             f"frame image {frame.image_path} is {image.shape[0]}x{image.shape[1]} (HxW) but its video is "
             f"{image_size[0]}x{image_size[1]}"
         )
     for obj, mask in frame.masks.items():
-        if mask.shape != image.shape:
+        if mask.shape != image.shape[:2]:
             raise DatasetError(
                 f"mask of object {obj} for frame {frame.image_path} has shape {list(mask.shape)}, "
-                f"but the image is {list(image.shape)}"
+                f"but the image is {list(image.shape[:2])}"
             )
     return image
 
 
+def embed_objects(
+    crops: CropEmbedder, image: np.ndarray, points: dict[int, ObjectPoints], masks: dict[int, np.ndarray]
+) -> dict[int, ObjectPoints]:
+    """The objects of a frame with their crop embeddings added (`CropEmbedder`; ``image`` is BGR)."""
+    objects = list(points)
+    embedded = crops(image, [points[o].box for o in objects], [masks[o] for o in objects])
+    return {o: replace(points[o], embeddings={k: embedded[k][i] for k in CROP_KEYS}) for i, o in enumerate(objects)}
+
+
 def extract_frames(
-    backend: KeypointBackend, frames: list[Frame], image_size: tuple[int, int], skipped: list[Path] | None = None
+    backend: KeypointBackend,
+    frames: list[Frame],
+    image_size: tuple[int, int],
+    skipped: list[Path] | None = None,
+    crops: CropEmbedder | None = None,
 ) -> list[dict[int, ObjectPoints]]:
     """Read frames' images, run the backend once on them (`KeypointBackend.detect_batch`: one forward pass for the
     backends that batch) and group each frame's keypoints by object mask.
+
+    Images are decoded in grey for a grey backend and in colour for a `KeypointBackend.color` one (and in colour
+    too, for the crops, when ``crops`` is given).
 
     Args:
         backend: The keypoint backend.
@@ -205,29 +228,34 @@ def extract_frames(
         image_size: The video's ``(H, W)``; every image and mask must have it.
         skipped: If given, an unreadable image (missing, truncated, undecodable) is not an error: its frame gets no
             objects, a warning names it and its path is appended here.
+        crops: Also embed each object's box crop (`embed_objects`).
 
     Returns:
-        Per frame, object id -> points, as `object_points` gives.
+        Per frame, object id -> points, as `object_points` gives (with their embeddings when ``crops`` is given).
 
     Raises:
         DatasetError: An image cannot be read (unless ``skipped``), or it or a mask has another size (the message
             names the file).
     """
     images: list[np.ndarray | None] = []
+    colours: list[np.ndarray | None] = []
     for frame in frames:
         try:
-            images.append(_read_frame(frame, image_size))
+            images.append(_read_frame(frame, image_size, color=backend.color))
+            colours.append(images[-1] if backend.color or crops is None else _read_frame(frame, image_size, True))
         except UnreadableImageError as error:
             if skipped is None:
                 raise
             warnings.warn(f"{error}; the frame is skipped (bad_frames=skip)", stacklevel=2)
             skipped.append(Path(frame.image_path))
             images.append(None)
+            colours.append(None)
     detections = iter(backend.detect_batch([image for image in images if image is not None]))
-    return [
-        object_points(*next(detections), frame.masks) if image is not None else {}
-        for frame, image in zip(frames, images)
-    ]
+    result = []
+    for frame, image, colour in zip(frames, images, colours):
+        points = object_points(*next(detections), frame.masks) if image is not None else {}
+        result.append(embed_objects(crops, colour, points, frame.masks) if crops is not None and points else points)
+    return result
 
 
 def extract_frame(backend: KeypointBackend, frame: Frame, image_size: tuple[int, int]) -> dict[int, ObjectPoints]:
@@ -242,11 +270,15 @@ def _check_name(video_name: str) -> str:
 
 
 def _pack(
-    name: str, frames: list[dict[int, ObjectPoints]], image_size, image_paths, dim: int, source: str
+    name: str, frames: list[dict[int, ObjectPoints]], image_size, image_paths, dim: int, source: str, crop_dim: int
 ) -> dict[str, np.ndarray]:
     entries = [(t, obj, points) for t, objects in enumerate(frames) for obj, points in objects.items()]
     counts = np.array([len(p) for _, _, p in entries], dtype=np.int64)
-    return {
+    embeddings = {
+        key: np.array([p.embeddings[key] for _, _, p in entries], dtype=np.float32).reshape(-1, crop_dim)
+        for key in (CROP_KEYS if crop_dim else ())
+    }
+    return embeddings | {
         "version": np.array(FORMAT_VERSION),
         "name": np.array(name),
         "source": np.array(source),
@@ -263,9 +295,10 @@ def _pack(
     }
 
 
-def _unpack(path: Path, arrays: dict[str, np.ndarray], dim: int) -> VideoFeatures:
+def _unpack(path: Path, arrays: dict[str, np.ndarray], dim: int, crop_dim: int = 0) -> VideoFeatures:
     """Rebuild `VideoFeatures` from the arrays of a file, checking that they are consistent."""
-    missing = [k for k in _KEYS if k not in arrays]
+    embedding_keys = CROP_KEYS if crop_dim else ()
+    missing = [k for k in (*_KEYS, *embedding_keys) if k not in arrays]
     if missing:
         raise CacheError(f"cache file {path} lacks the arrays {missing}")
     if int(arrays["version"]) != FORMAT_VERSION:
@@ -282,17 +315,23 @@ def _unpack(path: Path, arrays: dict[str, np.ndarray], dim: int) -> VideoFeature
         and keypoints.shape == (int(offset[-1]), 2)
         and descriptors.shape == (int(offset[-1]), dim)
         and bool(np.all((frame >= 0) & (frame < num_frames)))
+        and all(arrays[k].shape == (num_entries, crop_dim) for k in embedding_keys)
     )
     if not consistent:
         raise CacheError(
             f"cache file {path} is inconsistent (entries {num_entries}, offsets {list(offset.shape)}, keypoints "
-            f"{list(keypoints.shape)}, descriptors {list(descriptors.shape)}, expected dim {dim})"
+            f"{list(keypoints.shape)}, descriptors {list(descriptors.shape)}, expected dim {dim}"
+            + "".join(f", {k} {list(arrays[k].shape)}" for k in embedding_keys)
+            + (f", expected crop dim {crop_dim})" if crop_dim else ")")
         )
     frames: list[dict[int, ObjectPoints]] = [{} for _ in range(num_frames)]
     for e in range(num_entries):
         lo, hi = offset[e], offset[e + 1]
         frames[int(frame[e])][int(obj[e])] = ObjectPoints(
-            keypoints[lo:hi], descriptors[lo:hi], tuple(float(v) for v in box[e])
+            keypoints[lo:hi],
+            descriptors[lo:hi],
+            tuple(float(v) for v in box[e]),
+            {k: arrays[k][e] for k in embedding_keys},
         )
     height, width = (int(v) for v in arrays["image_size"])
     return VideoFeatures(
@@ -309,14 +348,14 @@ def _version(path: Path) -> int | None:
         return None
 
 
-def _read(path: Path, dim: int) -> VideoFeatures:
+def _read(path: Path, dim: int, crop_dim: int = 0) -> VideoFeatures:
     """Read and check a cache file; a `CacheError` naming the file if it is unreadable or inconsistent."""
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise CacheError(f"cache file {path} is unreadable ({type(error).__name__}: {error})") from error
-    return _unpack(path, arrays, dim)
+    return _unpack(path, arrays, dim, crop_dim)
 
 
 class FeatureCache:
@@ -330,6 +369,7 @@ class FeatureCache:
         checkpoint_seconds: Save the frames done so far of the video being extracted at least this often.
         bad_frames: ``"error"`` (default): an unreadable frame image stops the extraction, naming the file;
             ``"skip"``: it becomes a frame with no objects (a warning each, counted in `ExtractStats`).
+        crops: Also store each object's crop embeddings (`CropEmbedder`; its settings join the directory's key).
 
     Attributes:
         directory: ``<cache_dir>/<settings_key(backend)>/<dataset_name>``, where the video files go.
@@ -342,6 +382,7 @@ class FeatureCache:
         dataset_name: str,
         checkpoint_seconds: float = 60.0,
         bad_frames: str = "error",
+        crops: CropEmbedder | None = None,
     ) -> None:
         if bad_frames not in BAD_FRAMES:
             raise ValueError(f"bad_frames must be one of {BAD_FRAMES}, got {bad_frames!r}")
@@ -349,8 +390,10 @@ class FeatureCache:
         if not parts or any(p in (".", "..") for p in parts) or Path(dataset_name).is_absolute():
             raise ValueError(f"dataset_name must be a relative name like 'davis' or 'davis/val', got {dataset_name!r}")
         self.backend = backend
+        self.crops = crops
+        self.crop_dim = crops.dim if crops is not None else 0
         self.dataset_name = dataset_name
-        self.backend_dir = Path(cache_dir) / settings_key(backend)
+        self.backend_dir = Path(cache_dir) / settings_key(backend, crops)
         self.directory = self.backend_dir / dataset_name
         self.checkpoint_seconds = float(checkpoint_seconds)
         self.bad_frames = bad_frames
@@ -398,7 +441,8 @@ class FeatureCache:
             return False
         try:
             with np.load(path, allow_pickle=False) as npz:
-                if not set(_KEYS) <= set(npz.files) or int(npz["version"]) != FORMAT_VERSION:
+                keys = set(_KEYS) | (set(CROP_KEYS) if self.crop_dim else set())
+                if not keys <= set(npz.files) or int(npz["version"]) != FORMAT_VERSION:
                     return False
                 return source is None or str(npz["source"]) == source
         except (OSError, ValueError, EOFError, zipfile.BadZipFile):
@@ -417,13 +461,15 @@ class FeatureCache:
                 f"no cached features for video {video_name!r} at {path}: run the extraction first "
                 "(python -m airobject_pyg.extract data=<name> features=<backend>)"
             )
-        return _read(path, self.backend.dim)
+        return _read(path, self.backend.dim, self.crop_dim)
 
     def _write(self, path: Path, arrays: dict[str, np.ndarray]) -> None:
         atomic_write(path, lambda f: np.savez(f, **arrays))
 
     def _write_settings(self) -> None:
         record = {"backend": self.backend.name, "dim": self.backend.dim, "settings": self.backend.settings()}
+        if self.crops is not None:
+            record |= {"crop_dim": self.crop_dim, "crops": self.crops.settings()}
         path = self.backend_dir / "settings.json"
         if path.is_file():
             with contextlib.suppress(ValueError, OSError):
@@ -439,7 +485,7 @@ class FeatureCache:
         if not path.is_file():
             return []
         try:
-            partial = _read(path, self.backend.dim)
+            partial = _read(path, self.backend.dim, self.crop_dim)
         except CacheError as error:
             warnings.warn(f"ignoring partial extraction: {error}", stacklevel=3)
             return []
@@ -455,7 +501,7 @@ class FeatureCache:
 
     def _pack_video(self, video: Video, frames: list[dict[int, ObjectPoints]], source: str) -> dict[str, np.ndarray]:
         paths = [str(f.image_path) for f in video.frames[: len(frames)]]
-        return _pack(video.name, frames, (video.height, video.width), paths, self.backend.dim, source)
+        return _pack(video.name, frames, (video.height, video.width), paths, self.backend.dim, source, self.crop_dim)
 
     def extract_video(
         self, video: Video, stats: ExtractStats | None = None, progress: bool = False, source: str | None = None
@@ -482,7 +528,7 @@ class FeatureCache:
             todo, step = video.frames[saved:], max(1, int(self.backend.batch_size))
             for start in range(0, len(todo), step):
                 batch = todo[start : start + step]
-                for points in extract_frames(self.backend, batch, (video.height, video.width), skipped):
+                for points in extract_frames(self.backend, batch, (video.height, video.width), skipped, self.crops):
                     frames.append(points)
                     stats.add_frame(points)
                     bar.update()

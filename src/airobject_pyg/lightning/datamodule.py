@@ -69,6 +69,8 @@ class VideoObjectDataModule(L.LightningDataModule):
         sample: ``"frames"`` (stage 1) or ``"sequences"`` (stage 2): what the training loader draws; `sampling`
             gives a view with the other mode.
         bad_frames: What extraction does with an unreadable frame image (`FeatureCache`): ``"error"`` or ``"skip"``.
+        crops: The crop embedder (`airobject_pyg.features.CropEmbedder`) whose embeddings the cache stores beside the
+            keypoints, or None.
     """
 
     def __init__(
@@ -90,8 +92,10 @@ class VideoObjectDataModule(L.LightningDataModule):
         seed: int = 0,
         sample: str = "frames",
         bad_frames: str = "error",
+        crops=None,
     ):
         super().__init__()
+        self.crops = crops
         self.bad_frames = bad_frames
         self.name = name
         self.split_factories = dict(splits)
@@ -134,7 +138,7 @@ class VideoObjectDataModule(L.LightningDataModule):
 
     def cache(self, split: str) -> FeatureCache:
         return FeatureCache.for_dataset(
-            self.cache_dir, self.backend, self.name, self.dataset(split), bad_frames=self.bad_frames
+            self.cache_dir, self.backend, self.name, self.dataset(split), bad_frames=self.bad_frames, crops=self.crops
         )
 
     def prepare_data(self) -> None:

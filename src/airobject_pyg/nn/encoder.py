@@ -9,6 +9,13 @@ The graph layers are pluggable: ``conv`` is a factory ``conv(in_channels=..., ou
 public code's 4 heads (concatenated) and LeakyReLU slope 0.2; from Hydra a layer is a ``_partial_: true`` target,
 so a user's own class plugs in with ``model.encoder.conv._target_=theirpkg.MyConv``.
 
+Starting at the floor (``floor_residual``): the structural features get a residual path from the input,
+``x_s = g * x_s^GAT + P normalize(d)``, with ``P`` a ``D_p -> D_o`` projection that starts as the identity into the
+first ``D_p`` dims and the gate ``g`` a scalar that starts at 0. Before training the encoder passes each node's unit
+descriptor through unchanged, so a frame model pooling ``x_s`` (the 2D head started as the identity) *is* the
+untrained floor, the mean of the input descriptors; training can only add to it (the gate opens as the GAT branch
+becomes useful, and ``P`` learns a projection of the input). A model that starts below its own input cannot win.
+
 Inference: `GraphEncoder.for_inference` returns the fused copy of `airobject_pyg.nn.inference_encoder`, the same
 function as the encoder in eval mode, faster. Under `inference_autocast` either one runs its dense products in
 bfloat16 (fast on CPUs with AMX and on GPUs) and returns float32; the descriptors stay within a cosine of 0.999 of
@@ -260,6 +267,8 @@ class GraphEncoder(nn.Module):
             concatenated heads, slope 0.2).
         num_layers: Number of graph attention layers (2 in the paper).
         normalize_descriptors: L2-normalise the keypoint descriptors in the node encoder (see `NodeEncoder`).
+        floor_residual: Add the residual path from the input descriptors (see the module docstring); needs
+            ``d_o >= d_p``.
 
     Shapes:
         - batch.x ``[N, d_p]``, batch.pos ``[N, 2]``, batch.edge_index ``[2, E]`` -> x_s, x_l ``[N, d_o]``.
@@ -274,18 +283,34 @@ class GraphEncoder(nn.Module):
         conv: ConvFactory = default_conv,
         num_layers: int = 2,
         normalize_descriptors: bool = True,
+        floor_residual: bool = False,
     ) -> None:
         super().__init__()
         if num_layers < 1:
             raise ValueError(f"GraphEncoder needs num_layers >= 1, got {num_layers}")
         if d_o < 1 or hidden < 1:
             raise ValueError(f"GraphEncoder needs d_o >= 1 and hidden >= 1, got d_o={d_o}, hidden={hidden}")
+        if floor_residual and d_o < d_p:
+            raise ValueError(
+                f"floor_residual passes the descriptors into x_s, so it needs d_o >= d_p; got {d_o} < {d_p}"
+            )
         self.d_p, self.d_m, self.d_o = d_p, d_m, d_o
         self.node_encoder = NodeEncoder(d_p, d_m, normalize_descriptors)
         d_n = self.node_encoder.out_channels
         self.layers = nn.ModuleList(GraphAttentionLayer(d_n, conv, hidden) for _ in range(num_layers))
         self.transform = nn.Linear(d_n, d_n)
         self.sparsity = SparsityModule(d_n, d_o)
+        self.floor_residual = bool(floor_residual)
+        if self.floor_residual:
+            self.floor_projection = nn.Linear(d_p, d_o, bias=False)
+            self.branch_gate = nn.Parameter(torch.zeros(()))
+            self._start_at_floor()
+
+    @torch.no_grad()
+    def _start_at_floor(self) -> None:
+        """The residual's start: ``P`` the identity into the first ``D_p`` dims, the GAT branch's gate closed."""
+        self.floor_projection.weight.copy_(torch.eye(self.d_o, self.d_p))
+        self.branch_gate.zero_()
 
     @property
     def d_n(self) -> int:
@@ -293,8 +318,10 @@ class GraphEncoder(nn.Module):
         return self.node_encoder.out_channels
 
     def reset_parameters(self) -> None:
-        """Re-initialise every layer."""
+        """Re-initialise every layer (the residual path to its start at the floor)."""
         _reset(self)
+        if self.floor_residual:
+            self._start_at_floor()
 
     def for_inference(self) -> InferenceGraphEncoder:
         """A frozen, faster copy of this encoder in eval mode (`InferenceGraphEncoder`), for inference only."""
@@ -331,4 +358,6 @@ class GraphEncoder(nn.Module):
             h = layer(h, edge_index)
         h = F.relu(self.transform(h))
         x_s, x_l = self.sparsity(h)
+        if self.floor_residual:
+            x_s = self.branch_gate * x_s.float() + self.floor_projection(F.normalize(x.float(), dim=-1)).float()
         return NodeFeatures(x_s=x_s.float(), x_l=x_l.float())

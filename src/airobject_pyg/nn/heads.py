@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torch_geometric.data import Batch
@@ -19,23 +20,38 @@ class FrameHead(nn.Module):
 
     Args:
         d_o: Node feature and descriptor width ``D_o``.
+        init: ``"default"`` (PyTorch's Linear initialisation) or ``"identity"`` (weight I, bias 0: the head then
+            normalises the frame's pooled ``x_s`` unchanged; with the encoder's ``floor_residual`` the untrained
+            frame model is the floor).
 
     Shapes:
         - x_s: ``[N, D_o]``.
         - output: ``[F, D_o]``, one unit row per frame of the batch.
     """
 
-    def __init__(self, d_o: int = 2048) -> None:
+    def __init__(self, d_o: int = 2048, init: str = "default") -> None:
         super().__init__()
         if d_o < 1:
             raise ValueError(f"FrameHead: d_o must be >= 1, got {d_o}")
+        if init not in ("default", "identity"):
+            raise ValueError(f"FrameHead: init must be 'default' or 'identity', got {init!r}")
         self.d_o = d_o
         self.out_dim = d_o
+        self.init = init
         self.lin = nn.Linear(d_o, d_o)
+        if init == "identity":
+            self._identity()
+
+    @torch.no_grad()
+    def _identity(self) -> None:
+        self.lin.weight.copy_(torch.eye(self.d_o))
+        self.lin.bias.zero_()
 
     def reset_parameters(self) -> None:
-        """Re-initialise the Linear layer."""
+        """Re-initialise the Linear layer (``init``)."""
         self.lin.reset_parameters()
+        if self.init == "identity":
+            self._identity()
 
     def forward(self, x_s: Tensor, batch: Batch) -> Tensor:
         """One descriptor per frame of ``batch``.

@@ -1,5 +1,9 @@
 # ORB keypoints + TEBLID-256 binary descriptors unpacked to +-1 floats (the paper's D_p = 256).
 # Needs opencv-contrib-python-headless (pip install 'airobject_pyg[contrib]', replacing opencv-python-headless).
+defaults:
+  # features/crops=lite2 adds the crop embeddings (and the crop floors to every result).
+  - crops: none
+  - _self_
 name: orb_teblid
 dim: 256
 backend:

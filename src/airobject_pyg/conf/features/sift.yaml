@@ -1,4 +1,8 @@
 # OpenCV SIFT, the default backend: 128-D float descriptors, no weights, works offline.
+defaults:
+  # features/crops=lite2 adds the crop embeddings (and the crop floors to every result).
+  - crops: none
+  - _self_
 name: sift
 # Descriptor dimension D_p (the model's input width follows it).
 dim: 128

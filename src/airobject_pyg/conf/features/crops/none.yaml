@@ -1,0 +1,1 @@
+# No crop embeddings: the features carry keypoints only, and results have no crop floor.
