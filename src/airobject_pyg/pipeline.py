@@ -98,9 +98,10 @@ def fit_stage(
     """Fit one stage (``stage0``, ``stage1``, ``stage2``): its Trainer, checkpoints under
     ``<run_dir>/checkpoints/<stage>/``, logs under ``logs/<stage>/``; returns the best epoch's module.
 
-    ``start_as_candidate`` (``stage2.start_as_candidate``): the untrained module is validated first and kept, written
-    to ``checkpoints/<stage>/start-pr_auc<score>.ckpt``, when no epoch beats its validation PR-AUC (a TCN started
-    from the 2D head then never ends below that 3D baseline on the validation split).
+    ``start_as_candidate`` (``stage1.start_as_candidate`` for stages 0 and 1, ``stage2.start_as_candidate``): the
+    module as it starts is validated first and kept, written to ``checkpoints/<stage>/start-pr_auc<score>.ckpt``,
+    when no epoch beats its validation PR-AUC (a frame model that starts at its floor never ends below the floor on
+    the validation split, nor stage 1 below stage 0, nor a TCN started from the 2D head below that 3D baseline).
     """
     trainer = _trainer(cfg, stage, max_epochs, datamodule.has_split("val"), run_dir)
     if start_as_candidate:
@@ -116,6 +117,17 @@ def fit_stage(
         trainer.save_checkpoint(run_dir / "checkpoints" / stage / f"start-pr_auc{start_score:.4f}.ckpt")
         return module
     return _best(trainer, type(module), module)
+
+
+def frame_start_is_candidate(cfg: DictConfig, module: FrameModule, trained_start: bool, stage: str) -> bool:
+    """Whether a frame-model stage keeps its start as a candidate (``stage1.start_as_candidate``): only a start that
+    is a method (trained weights, or a model that starts at its floor), never a random one."""
+    if not cfg.stage1.get("start_as_candidate"):
+        return False
+    if trained_start or getattr(module.frame_model, "starts_at_floor", False):
+        return True
+    log.warning("%s: stage1.start_as_candidate has no effect on a randomly initialised frame model", stage)
+    return False
 
 
 def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
@@ -143,7 +155,8 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     splits = {**resolved(pre.data.splits), "val": resolved(cfg.data.splits.get("val"))}
     data = OmegaConf.create({"name": pre.data.name, "splits": splits})
     datamodule = make_datamodule(cfg, data=data, overrides=pre.get("datamodule")).sampling("frames")
-    return fit_stage(cfg, "stage0", module, datamodule, pre.max_epochs, run_dir, pre.get("resume"))
+    keep_start = frame_start_is_candidate(cfg, module, False, "stage0") and datamodule.has_split("val")
+    return fit_stage(cfg, "stage0", module, datamodule, pre.max_epochs, run_dir, pre.get("resume"), keep_start)
 
 
 def fit_stage1(
@@ -159,7 +172,8 @@ def fit_stage1(
     if cfg.stage1.max_epochs == 0 and start_from is not None:
         return module
     frames = datamodule.sampling("frames")
-    return fit_stage(cfg, "stage1", module, frames, cfg.stage1.max_epochs, run_dir, cfg.stage1.resume)
+    keep_start = frame_start_is_candidate(cfg, module, start_from is not None, "stage1") and frames.has_split("val")
+    return fit_stage(cfg, "stage1", module, frames, cfg.stage1.max_epochs, run_dir, cfg.stage1.resume, keep_start)
 
 
 def fit_stage2(

@@ -32,6 +32,10 @@ stage1:
   # Resume an interrupted stage-1 run from this checkpoint (e.g. <run>/checkpoints/stage1/last.ckpt).
   resume: null
   max_epochs: 8
+  # Stages 0 and 1: count the frame model's start as a candidate of the epoch choice, validated before training and
+  # kept when no epoch beats it on the validation split (a model that starts at its floor, model=airobject_semantic,
+  # then never ends below the floor; stage 1 never below stage 0's result). A random start is never a candidate.
+  start_as_candidate: false
   # The stage's LightningModule; the networks, names and negatives come from the model and eval groups.
   module:
     _target_: airobject_pyg.lightning.modules.FrameModule

@@ -140,6 +140,14 @@ class DavisDataset:
             lists what exists).
     """
 
+    kind = "DAVIS"
+    """The layout's name, for messages."""
+
+    @staticmethod
+    def read_labels(path: str | os.PathLike) -> np.ndarray:
+        """One annotation PNG as a label map (`read_annotation`; other layouts override this)."""
+        return read_annotation(path)
+
     def __init__(
         self,
         root: str | os.PathLike,
@@ -152,10 +160,10 @@ class DavisDataset:
         self.annotation_dir = self.root / annotation_dir
         for folder in (self.image_dir, self.annotation_dir):
             if not folder.is_dir():
-                raise DatasetError(f"DAVIS dataset {self.root}: folder {folder} does not exist")
+                raise DatasetError(f"{self.kind} dataset {self.root}: folder {folder} does not exist")
         available = sorted(d.name for d in self.image_dir.iterdir() if d.is_dir() and not is_hidden(d))
         if not available:
-            raise DatasetError(f"DAVIS dataset {self.root}: {self.image_dir} holds no video folder")
+            raise DatasetError(f"{self.kind} dataset {self.root}: {self.image_dir} holds no video folder")
         self._selected = select(available, videos, self.image_dir)
         self._selected_set = set(self._selected)
 
@@ -169,7 +177,9 @@ class DavisDataset:
     def _check_selected(self, name: str) -> None:
         if name not in self._selected_set:
             listed = ", ".join(self._selected)
-            raise DatasetError(f"DAVIS dataset {self.root}: no selected video named {name!r} (selected: {listed})")
+            raise DatasetError(
+                f"{self.kind} dataset {self.root}: no selected video named {name!r} (selected: {listed})"
+            )
 
     def fingerprint(self, name: str) -> str:
         """`airobject_pyg.data.video.file_stamp` of the video's image and annotation files."""
@@ -198,14 +208,14 @@ class DavisDataset:
         annotation_folder = self.annotation_dir / name
         images = _files(image_folder, IMAGE_SUFFIXES)
         if not images:
-            raise DatasetError(f"DAVIS video {name!r}: {image_folder} holds no .jpg image")
+            raise DatasetError(f"{self.kind} video {name!r}: {image_folder} holds no .jpg image")
         if not annotation_folder.is_dir():
-            raise DatasetError(f"DAVIS video {name!r}: annotation folder {annotation_folder} does not exist")
+            raise DatasetError(f"{self.kind} video {name!r}: annotation folder {annotation_folder} does not exist")
         annotations = _files(annotation_folder, (".png",))
         for stem in _frame_order(list(annotations)):
             if stem not in images:
                 raise DatasetError(
-                    f"DAVIS video {name!r}: annotation {annotations[stem]} has no image "
+                    f"{self.kind} video {name!r}: annotation {annotations[stem]} has no image "
                     f"({image_folder / (stem + '.jpg')} does not exist)"
                 )
         stems = _frame_order(list(images))
@@ -218,16 +228,16 @@ class DavisDataset:
             size = _image_size(image_path)
             if size != (height, width):
                 raise DatasetError(
-                    f"DAVIS video {name!r}: frame image {image_path} is {size[0]}x{size[1]} (HxW) but {first} is "
+                    f"{self.kind} video {name!r}: frame image {image_path} is {size[0]}x{size[1]} (HxW) but {first} is "
                     f"{height}x{width}; all frames of a video must have one size"
                 )
             masks: dict[int, np.ndarray] = {}
             if stem in annotations:
-                labels = read_annotation(annotations[stem])
+                labels = self.read_labels(annotations[stem])
                 if labels.shape != (height, width):
                     raise DatasetError(
-                        f"DAVIS video {name!r}: mask {annotations[stem]} is {labels.shape[0]}x{labels.shape[1]} (HxW) "
-                        f"but its frame {image_path} is {height}x{width}"
+                        f"{self.kind} video {name!r}: mask {annotations[stem]} is {labels.shape[0]}x{labels.shape[1]} "
+                        f"(HxW) but its frame {image_path} is {height}x{width}"
                     )
                 masks = masks_from_labels(labels)
             frames.append(Frame(image_path=image_path, masks=masks))

@@ -9,12 +9,16 @@ The graph layers are pluggable: ``conv`` is a factory ``conv(in_channels=..., ou
 public code's 4 heads (concatenated) and LeakyReLU slope 0.2; from Hydra a layer is a ``_partial_: true`` target,
 so a user's own class plugs in with ``model.encoder.conv._target_=theirpkg.MyConv``.
 
-Starting at the floor (``floor_residual``): the structural features get a residual path from the input,
-``x_s = g * x_s^GAT + P normalize(d)``, with ``P`` a ``D_p -> D_o`` projection that starts as the identity into the
-first ``D_p`` dims and the gate ``g`` a scalar that starts at 0. Before training the encoder passes each node's unit
-descriptor through unchanged, so a frame model pooling ``x_s`` (the 2D head started as the identity) *is* the
+Starting at the floor (``floor_residual``, `FloorResidual`): the structural features get a residual path from the
+input, ``x_s = g * x_s^GAT + P normalize(d)``, with ``P`` a ``D_p -> D_o`` projection that starts as the identity into
+the first ``D_p`` dims and the gate ``g`` a scalar that starts at 0. Before training the encoder passes each node's
+unit descriptor through unchanged, so a frame model pooling ``x_s`` (the 2D head started as the identity) *is* the
 untrained floor, the mean of the input descriptors; training can only add to it (the gate opens as the GAT branch
 becomes useful, and ``P`` learns a projection of the input). A model that starts below its own input cannot win.
+With ``d_crop`` the object's crop embedding of each frame (``batch.crop``, `airobject_pyg.features.crops`) enters
+the same path as a graph-level input, ``+ Q normalize(c_frame)`` at every node of the frame (``Q`` the identity into
+the next ``d_crop`` dims at the start): the head and the temporal encoders, which pool ``x_s``, see it weighted
+like the frame's nodes, and the untrained model is the floor of both inputs side by side.
 
 Inference: `GraphEncoder.for_inference` returns the fused copy of `airobject_pyg.nn.inference_encoder`, the same
 function as the encoder in eval mode, faster. Under `inference_autocast` either one runs its dense products in
@@ -255,6 +259,55 @@ class SparsityModule(nn.Module):
         return x_l * self.content(x), x_l
 
 
+class FloorResidual(nn.Module):
+    """The residual path that makes an encoder start at its floor (see the module docstring).
+
+    Args:
+        d_p: Descriptor width ``D_p``.
+        d_o: Output width ``D_o`` (at least ``d_p + d_crop``).
+        d_crop: Width of the per-frame crop embedding added at every node (0: none).
+
+    Shapes:
+        - x_s ``[N, D_o]``, desc ``[N, D_p]``, crop ``[F, d_crop]``, frame ``[N]`` -> ``[N, D_o]``.
+    """
+
+    def __init__(self, d_p: int, d_o: int, d_crop: int = 0) -> None:
+        super().__init__()
+        if d_crop < 0 or d_o < d_p + d_crop:
+            raise ValueError(
+                f"floor_residual passes the descriptors (and crop embeddings) into x_s, so it needs d_o >= d_p + "
+                f"d_crop; got d_o={d_o}, d_p={d_p}, d_crop={d_crop}"
+            )
+        self.d_p, self.d_o, self.d_crop = d_p, d_o, d_crop
+        self.projection = nn.Linear(d_p, d_o, bias=False)
+        self.crop_projection = nn.Linear(d_crop, d_o, bias=False) if d_crop else None
+        self.gate = nn.Parameter(torch.zeros(()))
+        self.reset_parameters()
+
+    @torch.no_grad()
+    def reset_parameters(self) -> None:
+        """The start: ``P`` the identity into the first ``D_p`` dims, ``Q`` into the next ``d_crop``, gate 0."""
+        self.projection.weight.copy_(torch.eye(self.d_o, self.d_p))
+        if self.crop_projection is not None:
+            self.crop_projection.weight.copy_(torch.eye(self.d_o, self.d_p + self.d_crop)[:, self.d_p :])
+        self.gate.zero_()
+
+    def forward(self, x_s: Tensor, desc: Tensor, batch: Data | Batch) -> Tensor:
+        """``gate * x_s + P normalize(desc) (+ Q normalize(batch.crop)[batch.frame])``, float32."""
+        out = self.gate * x_s.float() + self.projection(F.normalize(desc.float(), dim=-1)).float()
+        if self.crop_projection is None:
+            return out
+        crop, frame = getattr(batch, "crop", None), getattr(batch, "frame", None)
+        if crop is None or frame is None:
+            raise ValueError(
+                "this encoder takes each frame's crop embedding (d_crop > 0), but the batch has no `crop`: extract "
+                "the features with their crops (features/crops=lite2, as the checkpoint's features config has)"
+            )
+        if crop.dim() != 2 or crop.shape[1] != self.d_crop:
+            raise ValueError(f"batch.crop must have shape [F, {self.d_crop}], got {list(crop.shape)}")
+        return out + self.crop_projection(F.normalize(crop.float(), dim=-1)).float()[frame]
+
+
 class GraphEncoder(nn.Module):
     """AirObject's graph attention encoder: node encoder, ``num_layers`` graph layers, Linear+ReLU, sparsity module.
 
@@ -267,8 +320,10 @@ class GraphEncoder(nn.Module):
             concatenated heads, slope 0.2).
         num_layers: Number of graph attention layers (2 in the paper).
         normalize_descriptors: L2-normalise the keypoint descriptors in the node encoder (see `NodeEncoder`).
-        floor_residual: Add the residual path from the input descriptors (see the module docstring); needs
-            ``d_o >= d_p``.
+        floor_residual: Add the residual path from the input descriptors (`FloorResidual`); needs
+            ``d_o >= d_p + d_crop``.
+        d_crop: With ``floor_residual``: the width of the crop embedding that enters the residual path as a
+            graph-level input (0: none; 1280 for the EfficientNet-Lite crops).
 
     Shapes:
         - batch.x ``[N, d_p]``, batch.pos ``[N, 2]``, batch.edge_index ``[2, E]`` -> x_s, x_l ``[N, d_o]``.
@@ -284,33 +339,27 @@ class GraphEncoder(nn.Module):
         num_layers: int = 2,
         normalize_descriptors: bool = True,
         floor_residual: bool = False,
+        d_crop: int = 0,
     ) -> None:
         super().__init__()
         if num_layers < 1:
             raise ValueError(f"GraphEncoder needs num_layers >= 1, got {num_layers}")
         if d_o < 1 or hidden < 1:
             raise ValueError(f"GraphEncoder needs d_o >= 1 and hidden >= 1, got d_o={d_o}, hidden={hidden}")
-        if floor_residual and d_o < d_p:
-            raise ValueError(
-                f"floor_residual passes the descriptors into x_s, so it needs d_o >= d_p; got {d_o} < {d_p}"
-            )
+        if d_crop and not floor_residual:
+            raise ValueError(f"d_crop={d_crop}: the crop embedding enters through floor_residual, which is off")
         self.d_p, self.d_m, self.d_o = d_p, d_m, d_o
         self.node_encoder = NodeEncoder(d_p, d_m, normalize_descriptors)
         d_n = self.node_encoder.out_channels
         self.layers = nn.ModuleList(GraphAttentionLayer(d_n, conv, hidden) for _ in range(num_layers))
         self.transform = nn.Linear(d_n, d_n)
         self.sparsity = SparsityModule(d_n, d_o)
-        self.floor_residual = bool(floor_residual)
-        if self.floor_residual:
-            self.floor_projection = nn.Linear(d_p, d_o, bias=False)
-            self.branch_gate = nn.Parameter(torch.zeros(()))
-            self._start_at_floor()
+        self.floor = FloorResidual(d_p, d_o, d_crop) if floor_residual else None
 
-    @torch.no_grad()
-    def _start_at_floor(self) -> None:
-        """The residual's start: ``P`` the identity into the first ``D_p`` dims, the GAT branch's gate closed."""
-        self.floor_projection.weight.copy_(torch.eye(self.d_o, self.d_p))
-        self.branch_gate.zero_()
+    @property
+    def floor_residual(self) -> bool:
+        """Whether the encoder has the residual path that makes it start at its floor (`FloorResidual`)."""
+        return self.floor is not None
 
     @property
     def d_n(self) -> int:
@@ -320,8 +369,6 @@ class GraphEncoder(nn.Module):
     def reset_parameters(self) -> None:
         """Re-initialise every layer (the residual path to its start at the floor)."""
         _reset(self)
-        if self.floor_residual:
-            self._start_at_floor()
 
     def for_inference(self) -> InferenceGraphEncoder:
         """A frozen, faster copy of this encoder in eval mode (`InferenceGraphEncoder`), for inference only."""
@@ -358,6 +405,6 @@ class GraphEncoder(nn.Module):
             h = layer(h, edge_index)
         h = F.relu(self.transform(h))
         x_s, x_l = self.sparsity(h)
-        if self.floor_residual:
-            x_s = self.branch_gate * x_s.float() + self.floor_projection(F.normalize(x.float(), dim=-1)).float()
+        if self.floor is not None:
+            x_s = self.floor(x_s, x, batch)
         return NodeFeatures(x_s=x_s.float(), x_l=x_l.float())

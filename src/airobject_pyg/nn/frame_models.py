@@ -41,6 +41,12 @@ class AirCode(nn.Module):
         self.encoder = encoder
         self.head = head
 
+    @property
+    def starts_at_floor(self) -> bool:
+        """Whether the untrained model is the untrained floor: the encoder's ``floor_residual`` with an identity
+        head (`GraphEncoder`, `FrameHead`)."""
+        return bool(getattr(self.encoder, "floor_residual", False)) and getattr(self.head, "init", None) == "identity"
+
     def forward(self, batch: Batch) -> FrameOutput:
         nodes = self.encoder(batch)
         return FrameOutput(self.head(nodes.x_s, batch), nodes)

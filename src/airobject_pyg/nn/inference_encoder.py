@@ -197,10 +197,7 @@ class InferenceGraphEncoder(nn.Module):
             self.first.weight.copy_(torch.cat([loc[0].weight, con[0].weight]))
             self.first.bias.copy_(torch.cat([loc[0].bias, con[0].bias]))
             self.location, self.content = copy.deepcopy(loc[2]), copy.deepcopy(con[2])
-            self.floor_residual = encoder.floor_residual
-            if self.floor_residual:
-                self.floor_projection = copy.deepcopy(encoder.floor_projection)
-                self.register_buffer("branch_gate", encoder.branch_gate.detach().clone())
+            self.floor = copy.deepcopy(encoder.floor)
         self.requires_grad_(False)
         self.eval()
 
@@ -219,7 +216,7 @@ class InferenceGraphEncoder(nn.Module):
             raise ValueError(f"InferenceGraphEncoder was built for d_p={self.d_p}, but batch.x has shape {got}")
         n = x.shape[0]
         graphs: dict[tuple[bool, int], _AttentionLayout] = {}
-        floor = self.floor_projection(F.normalize(x.float(), dim=-1)).float() if self.floor_residual else None
+        desc = x
         if self.normalize_descriptors:
             x = F.normalize(x, dim=-1)
         h = torch.cat([x, F.normalize(self.position(pos), dim=-1).to(x.dtype)], dim=-1)
@@ -237,6 +234,6 @@ class InferenceGraphEncoder(nn.Module):
         loc, con = first.split([self.location.in_features, self.content.in_features], dim=-1)
         x_l = F.relu(self.location(loc), inplace=True)
         x_s = F.relu(self.content(con), inplace=True).mul_(x_l)
-        if floor is not None:
-            x_s = self.branch_gate * x_s.float() + floor
+        if self.floor is not None:
+            x_s = self.floor(x_s, desc, batch)
         return NodeFeatures(x_s=x_s.float(), x_l=x_l.float())

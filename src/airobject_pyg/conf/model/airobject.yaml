@@ -15,3 +15,5 @@ frame_model:
   head:
     _target_: airobject_pyg.nn.heads.FrameHead
     d_o: ${model.encoder.d_o}
+    # identity: the head passes the pooled x_s unchanged at the start (with encoder.floor_residual: the floor).
+    init: default

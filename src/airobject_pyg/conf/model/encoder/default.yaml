@@ -12,3 +12,8 @@ hidden: 512
 num_layers: 2
 # L2-normalise keypoint descriptors first (a no-op for SuperPoint; SIFT's have norms near 512).
 normalize_descriptors: true
+# Start at the floor: a residual path passes each node's unit descriptor into x_s, the GAT branch gated from 0
+# (nn/encoder.py, FloorResidual; model=airobject_semantic). d_crop: the crop embedding's width when it enters that
+# path as a graph-level input (0: not used; needs features with crops).
+floor_residual: false
+d_crop: 0
