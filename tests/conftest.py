@@ -16,6 +16,18 @@ SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 # A model small enough for many fast runs on 2 cores; the paper's dimensions are the config defaults.
 SMALL_MODEL = ["model.encoder.d_o=64", "model.encoder.hidden=32"]
+# The real recipe's semantic features, small: the smallest network (EfficientNet-Lite0), its stride-8 map only (40
+# channels), no SIFT part; the crop embedding keeps its 1280 dims, so the floor residual needs d_o >= 40 + 1280.
+SMALL_SEMANTIC = [
+    "features.backend.cnn.variant=efficientnet-lite0",
+    "features.crops.cnn.variant=efficientnet-lite0",
+    "features.crops.size=64",
+    "features.backend.strides=[8]",
+    "features.backend.local=false",
+    "features.dim=40",
+    "model.encoder.d_o=1344",
+    "model.encoder.hidden=32",
+]
 
 
 def shared_data() -> Path:

@@ -7,7 +7,7 @@ import json
 import lightning as L
 import pytest
 import torch
-from conftest import CONF_DIR, SMALL_MODEL, compose_config, shared_data
+from conftest import CONF_DIR, SMALL_MODEL, SMALL_SEMANTIC, compose_config, shared_data
 from hydra.utils import instantiate
 
 from airobject_pyg import evaluate, train
@@ -22,7 +22,7 @@ SMALL = {
     "baseline_netvlad": NETVLAD_SMALL,
     "baseline_seqnet": [*NETVLAD_SMALL, "model.temporal.out_dim=64"],
     "pretrain": PRETRAIN_SMALL,
-    "airobject_real": PRETRAIN_SMALL,
+    "airobject_real": [*SMALL_SEMANTIC, "pretrain.data.splits.train.limit=4"],
 }
 NEEDS_SHARED_DATA = {"pretrain", "airobject_real"}  # their pre-training images are COCO's and DAVIS's
 
@@ -63,6 +63,7 @@ def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_h
         "data=synthetic_tiny",
         "pretrain.data.splits.train.limit=4",
         "model=seqnet",
+        *SMALL_SEMANTIC[:6],
         *SMALL["baseline_seqnet"],
         "+trainer.fast_dev_run=true",
     ]
@@ -72,13 +73,17 @@ def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_h
     assert {"netvlad", "seqnet", "baseline_mean_descriptor"} <= set(results)
 
 
-def test_the_real_recipe_validates_on_the_test_videos_objects_and_their_flow_tracks(tmp_path, tiny_home):
+def test_the_real_recipe_validates_on_the_test_videos_objects_their_flow_tracks_and_pedestrians(tmp_path, tiny_home):
     cfg = compose_config("train", ["experiment=airobject_real"], tmp_path, tiny_home)
     splits = resolved(cfg.data.splits)
-    labelled, flow = splits["val"]["parts"]
+    labelled, flow, pedestrians = splits["val"]["parts"]
     assert labelled == splits["test"] and labelled["videos"].endswith("davis2016_val.txt")
     assert flow["_target_"].endswith("FlowTracks") and flow["videos"] == splits["test"]
+    assert pedestrians["_target_"].endswith("MotsDataset") and pedestrians["root"].endswith("mots_0005")
+    assert cfg.data.roles.test == "val"  # the labelled objects choose epochs: reported as validation numbers
     assert cfg.model.temporal.normalize_frames and cfg.stage2.init_from_frame_head and cfg.stage2.start_as_candidate
+    assert cfg.features.name == "semantic" and cfg.features.crops and cfg.model.encoder.floor_residual
+    assert cfg.model.frame_model.head.init == "identity" and cfg.stage1.start_as_candidate
 
 
 def _datamodule(cfg):

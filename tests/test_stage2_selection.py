@@ -1,4 +1,6 @@
-"""Stage 2's untrained start as a candidate of the epoch choice (``stage2.start_as_candidate``)."""
+"""A stage's start as a candidate of the epoch choice: stage 2 started from the 2D head
+(``stage2.start_as_candidate``), stages 0-1 with a frame model that starts at its floor (``stage1.start_as_candidate``).
+"""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from conftest import SMALL_MODEL, compose_config
 
 from airobject_pyg import train
 from airobject_pyg.lightning.modules import FrameModule
-from airobject_pyg.pipeline import fit_stage2, make_datamodule
+from airobject_pyg.pipeline import fit_stage1, fit_stage2, make_datamodule
 
 TINY = ["experiment=ablation_tcn", "data=synthetic_tiny", *SMALL_MODEL, "stage2.init_from_frame_head=true"]
 
@@ -76,3 +78,37 @@ def test_a_random_start_is_no_candidate(stage1_checkpoint, tmp_path, tiny_home):
     )
     folder = tmp_path / "checkpoints" / "stage2"
     assert not list(folder.glob("start-*.ckpt")) and list(folder.glob("epoch*.ckpt"))
+
+
+AT_FLOOR = [
+    "data=synthetic_tiny",
+    "model=airobject_semantic",
+    "model.encoder.d_crop=0",  # SIFT features carry no crops
+    "model.encoder.d_o=160",
+    "model.encoder.hidden=32",
+    "stage1.start_as_candidate=true",
+    "stage1.max_epochs=1",
+]
+
+
+def test_a_frame_model_at_its_floor_keeps_its_start_when_no_epoch_beats_it(tmp_path, tiny_home):
+    # lr 0: the gate of the GAT branch stays shut, so every epoch ties the start, and a tie keeps the start.
+    cfg = compose_config("train", [*AT_FLOOR, "stage1.module.lr=0"], tmp_path, tiny_home)
+    datamodule = make_datamodule(cfg)
+    module = fit_stage1(cfg, datamodule, tmp_path)
+    assert module.frame_model.starts_at_floor
+    assert len(list((tmp_path / "checkpoints" / "stage1").glob("start-pr_auc*.ckpt"))) == 1
+    assert module.frame_model.encoder.floor.gate.item() == 0.0
+
+
+def test_a_random_frame_model_is_no_candidate(tmp_path, tiny_home, caplog):
+    cfg = compose_config(
+        "train",
+        ["data=synthetic_tiny", *SMALL_MODEL, "stage1.start_as_candidate=true", "stage1.max_epochs=1"],
+        tmp_path,
+        tiny_home,
+    )
+    with caplog.at_level("WARNING"):
+        fit_stage1(cfg, make_datamodule(cfg), tmp_path)
+    assert "no effect on a randomly initialised frame model" in caplog.text
+    assert not list((tmp_path / "checkpoints" / "stage1").glob("start-*.ckpt"))

@@ -244,7 +244,8 @@ def evaluate_and_write(
     results = evaluate(cfg, datamodule, module, split)
     meta = {
         "dataset": cfg.data.name,
-        "split": split,
+        # A split's role, not its name: a "test" split that chose epochs (or settings) is labelled "val".
+        "split": (cfg.data.get("roles") or {}).get(split, split),
         "negatives": cfg.eval.negatives,
         "seq_len": resolved(cfg.eval.seq_len),
     }

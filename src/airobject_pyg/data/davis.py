@@ -134,6 +134,7 @@ class DavisDataset:
             path (e.g. DAVIS ``ImageSets/2017/val.txt``), or a list of names.
         image_dir: The image folder, relative to ``root`` (``JPEGImages/480p`` for the official DAVIS release).
         annotation_dir: The annotation folder, relative to ``root`` (``Annotations/480p`` for the official release).
+        every: Keep every ``every``-th frame (1: all), e.g. to evaluate a long video at a lower frame rate.
 
     Raises:
         DatasetError: A folder is missing or holds no video, or the selection names an unknown video (the message
@@ -154,7 +155,11 @@ class DavisDataset:
         videos: Selection = None,
         image_dir: str = "JPEGImages",
         annotation_dir: str = "Annotations",
+        every: int = 1,
     ) -> None:
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise DatasetError(f"{self.kind} dataset {root}: every must be a positive int, got {every!r}")
+        self.every = every
         self.root = Path(root)
         self.image_dir = self.root / image_dir
         self.annotation_dir = self.root / annotation_dir
@@ -182,12 +187,14 @@ class DavisDataset:
             )
 
     def fingerprint(self, name: str) -> str:
-        """`airobject_pyg.data.video.file_stamp` of the video's image and annotation files."""
+        """`airobject_pyg.data.video.file_stamp` of the video's image and annotation files (the kept frames')."""
         self._check_selected(name)
-        files = list(_files(self.image_dir / name, IMAGE_SUFFIXES).values())
+        images = _files(self.image_dir / name, IMAGE_SUFFIXES)
+        kept = set(_frame_order(list(images))[:: self.every])
+        files = [path for stem, path in images.items() if stem in kept]
         if (self.annotation_dir / name).is_dir():
-            files += list(_files(self.annotation_dir / name, (".png",)).values())
-        return file_stamp(sorted(files))
+            files += [p for stem, p in _files(self.annotation_dir / name, (".png",)).items() if stem in kept]
+        return file_stamp(sorted(files), extra=f"every={self.every}" if self.every > 1 else "")
 
     def load(self, name: str) -> Video:
         """Read one video and decode its masks.
@@ -220,6 +227,7 @@ class DavisDataset:
                 )
         stems = _frame_order(list(images))
         _warn_gaps(name, stems, annotations)
+        stems = stems[:: self.every]
         first = images[stems[0]]
         height, width = _image_size(first)
         frames = []

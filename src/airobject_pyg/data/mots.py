@@ -55,6 +55,7 @@ class MotsDataset(DavisDataset):
         videos: ``None`` for every sequence, a split file or a list of names (``["0005"]``).
         image_dir: The image folder, relative to ``root``.
         annotation_dir: The instance PNG folder, relative to ``root``.
+        every: Keep every ``every``-th frame (1: all).
     """
 
     kind = "MOTS"
@@ -64,6 +65,11 @@ class MotsDataset(DavisDataset):
         return read_mots_png(path)
 
     def __init__(
-        self, root: str | os.PathLike, videos=None, image_dir: str = "images", annotation_dir: str = "instances"
+        self,
+        root: str | os.PathLike,
+        videos=None,
+        image_dir: str = "images",
+        annotation_dir: str = "instances",
+        every: int = 1,
     ) -> None:
-        super().__init__(root, videos, image_dir, annotation_dir)
+        super().__init__(root, videos, image_dir, annotation_dir, every)

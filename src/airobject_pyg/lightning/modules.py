@@ -37,9 +37,12 @@ class _EvalMixin:
 
     def on_validation_epoch_start(self) -> None:
         self._val_metrics: dict[str, ProtocolMetric] = {}
+        # The fused inference copy of the frame model (the same function in eval mode, about 2x faster), built from
+        # the weights of this epoch.
+        self._val_describer = self.describer.for_inference()
 
     def validation_step(self, batch, batch_idx: int) -> None:
-        for name, d in self.describer(batch).items():
+        for name, d in self._val_describer(batch).items():
             if name not in self._val_metrics:
                 self._val_metrics[name] = ProtocolMetric(self.negatives).to(d.desc.device)
             self._val_metrics[name].update(d.desc, d.obj, d.video, d.side)

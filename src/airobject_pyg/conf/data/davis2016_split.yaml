@@ -14,3 +14,7 @@ splits:
     root: ${data.root}
     videos: ${paths.splits_dir}/davis2016_val.txt
   test: ${.val}
+# The role of each split in results.json: the test split's objects are part of the validation set that chooses the
+# epochs, so what is reported on them is a validation number.
+roles:
+  test: val
