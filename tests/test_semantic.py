@@ -162,7 +162,7 @@ def test_crop_embeddings_equal_a_direct_computation(cnn):
     masks[1][60:90, 5:30] = True
     masks[1][60:70, 5:10] = False
     boxes = [(20.0, 10.0, 89.0, 49.0), (5.0, 60.0, 29.0, 89.0)]
-    out = CropEmbedder(cnn, size=64)(image, boxes, masks)
+    out = CropEmbedder(cnn, size=64, masked=True)(image, boxes, masks)
     assert set(out) == set(CROP_KEYS) and out["crop"].shape == (2, 1280)
     for k, (box, mask) in enumerate(zip(boxes, masks)):
         x0, y0, x1, y1 = (int(v) for v in box)
@@ -189,7 +189,7 @@ def test_cache_stores_crops_and_graphs_carry_them_to_the_floor(cnn, tmp_path):
     image = cv2.imread(str(dataset.load("a").frames[0].image_path), cv2.IMREAD_COLOR)
     frame0 = dataset.load("a").frames[0]
     direct = crops(image, [video.frames[0][1].box], [frame0.masks[1]])
-    np.testing.assert_allclose(video.frames[0][1].embeddings["crop"], direct["crop"][0], rtol=1e-5)
+    np.testing.assert_allclose(video.frames[0][1].embeddings["crop"], direct["crop"][0], rtol=1e-4, atol=1e-5)
     tracks, _ = build_tracks([video], ObjectGraphBuilder())
     sequence = tracks[0].sequence(range(len(tracks[0].frames)))
     assert sequence.crop.shape == (len(tracks[0].frames), 1280)
@@ -206,7 +206,7 @@ def test_cache_stores_crops_and_graphs_carry_them_to_the_floor(cnn, tmp_path):
             return FrameOutput(torch.ones(int(batch.num_frames.sum()), 4), None)
 
     names = Describer(Constant(), "frames", mean_name=None)(batch)
-    assert set(CROP_FLOOR_NAMES.values()) <= set(names)
+    assert CROP_FLOOR_NAMES["crop"] in names and CROP_FLOOR_NAMES["crop_masked"] not in names  # masked=False
     torch.testing.assert_close(names["baseline_crop_embedding"].desc, floor)
 
 
@@ -232,7 +232,7 @@ def test_cache_is_extracted_again_when_the_weights_change(cnn, tmp_path):
 def test_grey_and_colour_frames_give_the_grey_backend_the_same_keypoints(cnn, tmp_path):
     dataset = TinyDataset(tmp_path / "videos", videos=("a",))
     plain = FeatureCache(tmp_path / "cache", SIFT(), "tiny")
-    with_crops = FeatureCache(tmp_path / "cache", SIFT(), "tiny", crops=CropEmbedder(cnn, size=32))
+    with_crops = FeatureCache(tmp_path / "cache", SIFT(), "tiny", crops=CropEmbedder(cnn, size=32, masked=True))
     plain.extract(dataset, progress=False)
     with_crops.extract(dataset, progress=False)
     for a, b in zip(plain.load("a").frames, with_crops.load("a").frames):

@@ -44,7 +44,7 @@ from tqdm.auto import tqdm
 from airobject_pyg.data.images import UnreadableImageError, read_image
 from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset, fingerprint
 from airobject_pyg.features.base import KeypointBackend
-from airobject_pyg.features.crops import CROP_KEYS, CropEmbedder
+from airobject_pyg.features.crops import CropEmbedder
 from airobject_pyg.graphs import mask_box, points_in_mask
 from airobject_pyg.io import atomic_write
 
@@ -82,8 +82,8 @@ class ObjectPoints:
             M may be 0: a non-empty mask with no keypoint in it.
         descriptors: Their descriptors, float32 ``[M, D]``.
         box: The mask's bounding box ``(x0, y0, x1, y1)``: inclusive pixel extents (`airobject_pyg.graphs.mask_box`).
-        embeddings: Object-level embeddings by name (`CROP_KEYS`: the unit box-crop and masked-crop embeddings,
-            float32 ``[C]`` each), empty without a crop embedder.
+        embeddings: Object-level embeddings by name (`airobject_pyg.features.crops.CROP_KEYS`: the unit box-crop
+            and masked-crop embeddings, float32 ``[C]`` each), empty without a crop embedder.
     """
 
     keypoints: np.ndarray
@@ -206,7 +206,7 @@ def embed_objects(
     """The objects of a frame with their crop embeddings added (`CropEmbedder`; ``image`` is BGR)."""
     objects = list(points)
     embedded = crops(image, [points[o].box for o in objects], [masks[o] for o in objects])
-    return {o: replace(points[o], embeddings={k: embedded[k][i] for k in CROP_KEYS}) for i, o in enumerate(objects)}
+    return {o: replace(points[o], embeddings={k: embedded[k][i] for k in crops.keys}) for i, o in enumerate(objects)}
 
 
 def extract_frames(
@@ -270,13 +270,20 @@ def _check_name(video_name: str) -> str:
 
 
 def _pack(
-    name: str, frames: list[dict[int, ObjectPoints]], image_size, image_paths, dim: int, source: str, crop_dim: int
+    name: str,
+    frames: list[dict[int, ObjectPoints]],
+    image_size,
+    image_paths,
+    dim: int,
+    source: str,
+    crop_keys: tuple[str, ...] = (),
+    crop_dim: int = 0,
 ) -> dict[str, np.ndarray]:
     entries = [(t, obj, points) for t, objects in enumerate(frames) for obj, points in objects.items()]
     counts = np.array([len(p) for _, _, p in entries], dtype=np.int64)
     embeddings = {
         key: np.array([p.embeddings[key] for _, _, p in entries], dtype=np.float32).reshape(-1, crop_dim)
-        for key in (CROP_KEYS if crop_dim else ())
+        for key in crop_keys
     }
     return embeddings | {
         "version": np.array(FORMAT_VERSION),
@@ -295,9 +302,10 @@ def _pack(
     }
 
 
-def _unpack(path: Path, arrays: dict[str, np.ndarray], dim: int, crop_dim: int = 0) -> VideoFeatures:
+def _unpack(
+    path: Path, arrays: dict[str, np.ndarray], dim: int, embedding_keys: tuple[str, ...] = (), crop_dim: int = 0
+) -> VideoFeatures:
     """Rebuild `VideoFeatures` from the arrays of a file, checking that they are consistent."""
-    embedding_keys = CROP_KEYS if crop_dim else ()
     missing = [k for k in (*_KEYS, *embedding_keys) if k not in arrays]
     if missing:
         raise CacheError(f"cache file {path} lacks the arrays {missing}")
@@ -348,14 +356,14 @@ def _version(path: Path) -> int | None:
         return None
 
 
-def _read(path: Path, dim: int, crop_dim: int = 0) -> VideoFeatures:
+def _read(path: Path, dim: int, crop_keys: tuple[str, ...] = (), crop_dim: int = 0) -> VideoFeatures:
     """Read and check a cache file; a `CacheError` naming the file if it is unreadable or inconsistent."""
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise CacheError(f"cache file {path} is unreadable ({type(error).__name__}: {error})") from error
-    return _unpack(path, arrays, dim, crop_dim)
+    return _unpack(path, arrays, dim, crop_keys, crop_dim)
 
 
 class FeatureCache:
@@ -391,6 +399,7 @@ class FeatureCache:
             raise ValueError(f"dataset_name must be a relative name like 'davis' or 'davis/val', got {dataset_name!r}")
         self.backend = backend
         self.crops = crops
+        self.crop_keys: tuple[str, ...] = crops.keys if crops is not None else ()
         self.crop_dim = crops.dim if crops is not None else 0
         self.dataset_name = dataset_name
         self.backend_dir = Path(cache_dir) / settings_key(backend, crops)
@@ -441,7 +450,7 @@ class FeatureCache:
             return False
         try:
             with np.load(path, allow_pickle=False) as npz:
-                keys = set(_KEYS) | (set(CROP_KEYS) if self.crop_dim else set())
+                keys = {*_KEYS, *self.crop_keys}
                 if not keys <= set(npz.files) or int(npz["version"]) != FORMAT_VERSION:
                     return False
                 return source is None or str(npz["source"]) == source
@@ -461,7 +470,7 @@ class FeatureCache:
                 f"no cached features for video {video_name!r} at {path}: run the extraction first "
                 "(python -m airobject_pyg.extract data=<name> features=<backend>)"
             )
-        return _read(path, self.backend.dim, self.crop_dim)
+        return _read(path, self.backend.dim, self.crop_keys, self.crop_dim)
 
     def _write(self, path: Path, arrays: dict[str, np.ndarray]) -> None:
         atomic_write(path, lambda f: np.savez(f, **arrays))
@@ -485,7 +494,7 @@ class FeatureCache:
         if not path.is_file():
             return []
         try:
-            partial = _read(path, self.backend.dim, self.crop_dim)
+            partial = _read(path, self.backend.dim, self.crop_keys, self.crop_dim)
         except CacheError as error:
             warnings.warn(f"ignoring partial extraction: {error}", stacklevel=3)
             return []
@@ -501,7 +510,8 @@ class FeatureCache:
 
     def _pack_video(self, video: Video, frames: list[dict[int, ObjectPoints]], source: str) -> dict[str, np.ndarray]:
         paths = [str(f.image_path) for f in video.frames[: len(frames)]]
-        return _pack(video.name, frames, (video.height, video.width), paths, self.backend.dim, source, self.crop_dim)
+        size = (video.height, video.width)
+        return _pack(video.name, frames, size, paths, self.backend.dim, source, self.crop_keys, self.crop_dim)
 
     def extract_video(
         self, video: Video, stats: ExtractStats | None = None, progress: bool = False, source: str | None = None

@@ -5,7 +5,7 @@ An object's box crop, resized to the CNN's input resolution, through a frozen Im
 second untrained floor of every real-data table (`airobject_pyg.inference`), beside the mean of the keypoint
 descriptors. A box crop carries its scene as well as its object, which helps across videos and hurts within one,
 so the same crop with the background outside the mask set to the ImageNet mean colour (a zero input to the
-network) is computed beside it (``crop_masked``).
+network) can be computed beside it (``crop_masked``, ``masked=True``: twice the work, so only where it is reported).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from airobject_pyg.features.cnn import IMAGENET_MEAN, EfficientNetLite, bgr_to_i
 _MEAN_BGR = np.round(np.array(IMAGENET_MEAN[::-1]) * 255).astype(np.uint8)
 
 CROP_KEYS = ("crop", "crop_masked")
-"""The names of the two embeddings, as arrays of the feature cache and attributes of the object graphs."""
+"""The names of the embeddings, as arrays of the feature cache and attributes of the object graphs."""
 
 
 def box_crops(
@@ -53,24 +53,30 @@ class CropEmbedder:
     Args:
         cnn: The frozen network.
         size: Crop side fed to the network; None for the variant's own resolution (260 for EfficientNet-Lite2).
+        masked: Also embed the masked crop (``crop_masked``).
         batch_size: Crops per forward pass.
 
     Attributes:
         dim: Embedding width (the network's `embed_dim`).
+        keys: The embeddings it gives (`CROP_KEYS`, or its first alone).
     """
 
-    def __init__(self, cnn: EfficientNetLite, size: int | None = None, batch_size: int = 16) -> None:
+    def __init__(
+        self, cnn: EfficientNetLite, size: int | None = None, masked: bool = False, batch_size: int = 16
+    ) -> None:
         if size is not None and (isinstance(size, bool) or not isinstance(size, int) or size < 32):
             raise ValueError(f"size must be an int >= 32 or None, got {size!r}")
         if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"batch_size must be a positive int, got {batch_size!r}")
         self.cnn = cnn
         self.size = size or cnn.input_size
+        self.masked = bool(masked)
+        self.keys = CROP_KEYS if self.masked else CROP_KEYS[:1]
         self.batch_size = batch_size
         self.dim = cnn.embed_dim
 
     def settings(self) -> dict:
-        return {"cnn": self.cnn.settings(), "size": self.size}
+        return {"cnn": self.cnn.settings(), "size": self.size} | ({"masked": True} if self.masked else {})
 
     @torch.no_grad()
     def __call__(
@@ -84,22 +90,24 @@ class CropEmbedder:
             masks: Each object's boolean mask (the frame's size).
 
         Returns:
-            ``{"crop": [K, dim], "crop_masked": [K, dim]}``, float32 unit rows, objects in the given order.
+            ``{"crop": [K, dim]}`` and with ``masked`` ``"crop_masked": [K, dim]``: float32 unit rows, objects in
+            the given order.
 
         Shapes:
             image ``[H, W, 3]``, masks ``[H, W]`` each.
         """
         if len(boxes) != len(masks):
             raise ValueError(f"boxes and masks must have one entry per object, got {len(boxes)} and {len(masks)}")
-        crops = [c for box, mask in zip(boxes, masks) for c in box_crops(image, box, mask, self.size)]
+        per_object = len(self.keys)
+        crops = [c for box, mask in zip(boxes, masks) for c in box_crops(image, box, mask, self.size)[:per_object]]
         if not crops:
-            return {key: np.zeros((0, self.dim), np.float32) for key in CROP_KEYS}
+            return {key: np.zeros((0, self.dim), np.float32) for key in self.keys}
         rows = []
         for start in range(0, len(crops), self.batch_size):
             x = bgr_to_input(crops[start : start + self.batch_size], self.cnn.device)
             rows.append(F.normalize(self.cnn.embed(x).float(), dim=1))
         embeddings = torch.cat(rows).cpu().numpy()
-        return {"crop": embeddings[0::2], "crop_masked": embeddings[1::2]}
+        return {key: embeddings[k::per_object] for k, key in enumerate(self.keys)}
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(size={self.size}, cnn={self.cnn.variant})"
