@@ -266,3 +266,18 @@ def test_pretraining_settings_without_data_are_a_clear_error(tmp_path, tiny_home
         "train", ["experiment=airobject_real", "pretrain=none", "stage1.checkpoint=x.ckpt"], tmp_path, tiny_home
     )
     assert fit_stage0(skipped, tmp_path) is None
+
+
+def test_stage0_validates_from_the_main_datas_cache(tmp_path, tiny_home, monkeypatch):
+    # Stage 0's val split is the main data's: one extraction serves stages 0, 1 and 2.
+    from airobject_pyg import pipeline
+
+    shared_data()
+    cfg = compose_config("train", tiny("pretrain"), tmp_path, tiny_home)
+    seen = {}
+    monkeypatch.setattr(pipeline, "fit_stage", lambda cfg, stage, module, dm, *a, **k: seen.update(dm=dm))
+    pipeline.fit_stage0(cfg, tmp_path)
+    dm = seen["dm"]
+    assert dm.cache("val").dataset_name.startswith(f"{cfg.data.name}-")
+    assert dm.cache("val").directory == make_datamodule(cfg).cache("val").directory
+    assert dm.cache("train").dataset_name.startswith(f"{cfg.pretrain.data.name}-")

@@ -154,7 +154,8 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     module = instantiate(OmegaConf.merge(cfg.stage1.module, pre.get("module") or {}))
     splits = {**resolved(pre.data.splits), "val": resolved(cfg.data.splits.get("val"))}
     data = OmegaConf.create({"name": pre.data.name, "splits": splits})
-    datamodule = make_datamodule(cfg, data=data, overrides=pre.get("datamodule")).sampling("frames")
+    overrides = {**(resolved(pre.get("datamodule")) or {}), "cache_names": {"val": cfg.data.name}}
+    datamodule = make_datamodule(cfg, data=data, overrides=overrides).sampling("frames")
     keep_start = frame_start_is_candidate(cfg, module, False, "stage0") and datamodule.has_split("val")
     return fit_stage(cfg, "stage0", module, datamodule, pre.max_epochs, run_dir, pre.get("resume"), keep_start)
 

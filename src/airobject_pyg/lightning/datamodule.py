@@ -71,6 +71,8 @@ class VideoObjectDataModule(L.LightningDataModule):
         bad_frames: What extraction does with an unreadable frame image (`FeatureCache`): ``"error"`` or ``"skip"``.
         crops: The crop embedder (`airobject_pyg.features.CropEmbedder`) whose embeddings the cache stores beside the
             keypoints, or None.
+        cache_names: Split -> the data name its feature cache is kept under, where it is not ``name`` (stage 0
+            validates on the main data's val split: its cache is the main data's, extracted once for both stages).
     """
 
     def __init__(
@@ -93,9 +95,11 @@ class VideoObjectDataModule(L.LightningDataModule):
         sample: str = "frames",
         bad_frames: str = "error",
         crops=None,
+        cache_names: Mapping[str, str] | None = None,
     ):
         super().__init__()
         self.crops = crops
+        self.cache_names = dict(cache_names or {})
         self.bad_frames = bad_frames
         self.name = name
         self.split_factories = dict(splits)
@@ -138,7 +142,12 @@ class VideoObjectDataModule(L.LightningDataModule):
 
     def cache(self, split: str) -> FeatureCache:
         return FeatureCache.for_dataset(
-            self.cache_dir, self.backend, self.name, self.dataset(split), bad_frames=self.bad_frames, crops=self.crops
+            self.cache_dir,
+            self.backend,
+            self.cache_names.get(split, self.name),
+            self.dataset(split),
+            bad_frames=self.bad_frames,
+            crops=self.crops,
         )
 
     def prepare_data(self) -> None:
