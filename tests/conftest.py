@@ -8,10 +8,9 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-import airobject_pyg
 from airobject_pyg import train
+from airobject_pyg.config import CONFIG_DIR as CONF_DIR  # and the resolvers the configs use
 
-CONF_DIR = Path(airobject_pyg.__file__).parent / "conf"
 SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 # A model small enough for many fast runs on 2 cores; the paper's dimensions are the config defaults.

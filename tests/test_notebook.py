@@ -50,13 +50,13 @@ def reference_similarity(data: str | None, seed: int, frames: tuple[int, int], p
     from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
 
-    import airobject_pyg
+    from airobject_pyg.config import CONFIG_DIR
     from airobject_pyg.data.davis import DavisDataset
     from airobject_pyg.data.tracks import MIN_KEYPOINTS
     from airobject_pyg.features import extract_frame
     from airobject_pyg.sequence import collate, make_sequence
 
-    with initialize_config_dir(config_dir=str(Path(airobject_pyg.__file__).parent / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("train", overrides=["data=synthetic_tiny" if data is None else "data=davis"])
     dataset = instantiate(cfg.data.splits.test) if data is None else DavisDataset(data)
     video = dataset.load(dataset.names()[0])

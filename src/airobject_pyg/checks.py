@@ -20,6 +20,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from .config import resolved
 from .data.davis import DavisDataset
 from .data.video import DatasetError
 from .eval.protocol import NEGATIVES
@@ -85,10 +86,6 @@ def checkpoint_stage(checkpoint: dict[str, Any]) -> str:
     return SEQUENCE if "temporal" in checkpoint["hyper_parameters"] else FRAME
 
 
-def _plain(node: Any) -> Any:
-    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
-
-
 def _check_checkpoint(cfg: DictConfig, key: str, stage: str, same_model: bool) -> None:
     """``key``'s checkpoint (if set) reads, is of ``stage``, was trained on features of ``cfg.features.dim`` and,
     with ``same_model`` (resuming: the config builds the module the checkpoint is loaded into), has its networks."""
@@ -111,7 +108,7 @@ def _check_checkpoint(cfg: DictConfig, key: str, stage: str, same_model: bool) -
         networks = [("frame_model", "model.frame_model")]
         networks += [("temporal", "model.temporal")] if stage == SEQUENCE else []
         for name, config_key in networks:
-            if hparams.get(name) != _plain(OmegaConf.select(cfg, config_key)):
+            if hparams.get(name) != resolved(OmegaConf.select(cfg, config_key)):
                 raise CheckpointError(
                     f"{key}={path} holds another {name} than {config_key} builds now; resume with the run's own "
                     "config (its .hydra/config.yaml)"
@@ -257,7 +254,7 @@ def _device(cfg: DictConfig, key: str = "device") -> None:
 
 def _paths(cfg: DictConfig, key: str) -> list[str]:
     """``key`` as a list of paths: one path, or a non-empty list of them."""
-    value = _plain(OmegaConf.select(cfg, key))
+    value = resolved(OmegaConf.select(cfg, key))
     values = value if isinstance(value, list) else [value]
     if not values or not all(isinstance(v, str) and v for v in values):
         raise ConfigError(f"{key} must be a path or a non-empty list of paths, got {value!r}")

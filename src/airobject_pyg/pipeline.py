@@ -14,6 +14,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from .checks import read_checkpoint
+from .config import resolved
 from .eval.plots import plot_pr_curves, write_results
 from .features.cache import ExtractStats, FeatureCache, extract_share
 from .inference import local_matching
@@ -21,11 +22,6 @@ from .lightning.datamodule import VideoObjectDataModule
 from .lightning.modules import FrameModule, SequenceModule
 
 log = logging.getLogger(__name__)
-
-
-def resolved(cfg: Any) -> Any:
-    """A config node as plain, resolved containers (what a checkpoint's hyperparameters can hold)."""
-    return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else cfg
 
 
 def seed_and_log(cfg: DictConfig) -> None:
