@@ -10,7 +10,7 @@ are built outside the timed region: by `airobject_pyg.graphs.ObjectGraphBuilder`
 module is present, else from the reference's own adjacency matrices.
 
 Timed: the whole descriptor on one `Batch` of all objects, i.e. the encoder (paper dimensions, eval mode; both the
-`GraphEncoder` module itself and its `GraphEncoder.for_inference()` copy, the inference path) and the pooled TCN
+`GraphEncoder` module itself and its `InferenceGraphEncoder` copy, the inference path) and the pooled TCN
 (mean of ``x_s`` per sequence, one Linear(D_o, D_o), L2), in float32 and under bf16 autocast.
 Printed: objects/s (median of the repeats), the model FLOPs per object (counted from the layer shapes and the
 node/edge counts, cross-checked against `torch.utils.flop_counter.FlopCounterMode`), the achieved GFLOP/s, a plain
@@ -39,7 +39,7 @@ from torch_geometric.data import Batch, Data
 from torch_geometric.utils import scatter
 
 from airobject_pyg.nn.encoder import GraphEncoder, inference_autocast
-from airobject_pyg.nn.inference_encoder import FusedGATMerge
+from airobject_pyg.nn.inference_encoder import FusedGATMerge, InferenceGraphEncoder
 from airobject_pyg.sequence import collate, make_sequence
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "tools" / "dense_reference.py"
@@ -235,7 +235,7 @@ def main() -> None:
     tcn = PooledTCN(encoder.d_o).eval()
     variants = {
         "GraphEncoder": Descriptor(encoder, tcn),
-        "GraphEncoder.for_inference()": Descriptor(encoder.for_inference(), tcn),
+        "InferenceGraphEncoder": Descriptor(InferenceGraphEncoder(encoder), tcn),
     }
     mm32 = matmul_gflops(torch.float32, 4096, 5)
     mm16 = matmul_gflops(torch.bfloat16, 4096, 5)

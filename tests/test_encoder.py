@@ -19,7 +19,7 @@ from torch_geometric.utils import scatter, to_undirected
 
 import airobject_pyg
 from airobject_pyg.nn.encoder import GraphAttentionLayer, GraphEncoder, NodeEncoder, inference_autocast
-from airobject_pyg.nn.inference_encoder import FusedGATMerge
+from airobject_pyg.nn.inference_encoder import FusedGATMerge, InferenceGraphEncoder
 from airobject_pyg.sequence import collate, make_sequence, total_frames
 
 CONF = Path(airobject_pyg.__file__).resolve().parent / "conf"
@@ -240,7 +240,7 @@ def test_one_forward_covers_frames_of_every_length():
 )
 def test_inference_copy_equals_eval_encoder(conv):
     model = warm_up(small_encoder(**({} if conv is None else {"conv": conv})))
-    fast = model.for_inference()
+    fast = InferenceGraphEncoder(model)
     fused = isinstance(model.layers[0].conv, GATConv)
     assert all(isinstance(m, FusedGATMerge) == fused for m in fast.merges)
     assert not any(p.requires_grad for p in fast.parameters()) and not fast.training
@@ -293,7 +293,7 @@ def with_self_loops(batch, every: int = 3):
 def test_inference_copy_folds_random_batchnorm_and_biases(conv, self_loops_in_graph):
     model = randomise(small_encoder(conv=conv), seed=1)
     assert all(float(layer.conv.bias.detach().abs().min()) > 0 for layer in model.layers)
-    fast = model.for_inference()
+    fast = InferenceGraphEncoder(model)
     assert all(isinstance(m, FusedGATMerge) for m in fast.merges)
     batch = collate(make_sequences(frames=(1, 4, 2, 3)))
     if self_loops_in_graph:
@@ -307,7 +307,7 @@ def test_inference_copy_folds_random_batchnorm_and_biases(conv, self_loops_in_gr
 
 def test_inference_copy_is_a_snapshot_and_checks_the_descriptor_width():
     model = warm_up(small_encoder())
-    fast = model.for_inference()
+    fast = InferenceGraphEncoder(model)
     batch = collate(make_sequences())
     with torch.no_grad():
         before = fast(batch).x_s
@@ -321,4 +321,4 @@ def test_inference_copy_handles_isolated_nodes_and_empty_edges():
     model = warm_up(small_encoder())
     graph = Data(x=torch.randn(3, D_P), pos=torch.rand(3, 2), edge_index=torch.zeros(2, 0, dtype=torch.long))
     with torch.no_grad():
-        torch.testing.assert_close(model.for_inference()(graph).x_s, model(graph).x_s, atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(InferenceGraphEncoder(model)(graph).x_s, model(graph).x_s, atol=1e-6, rtol=1e-5)

@@ -20,10 +20,11 @@ the same path as a graph-level input, ``+ Q normalize(c_frame)`` at every node o
 the next ``d_crop`` dims at the start): the head and the temporal encoders, which pool ``x_s``, see it weighted
 like the frame's nodes, and the untrained model is the floor of both inputs side by side.
 
-Inference: `GraphEncoder.for_inference` returns the fused copy of `airobject_pyg.nn.inference_encoder`, the same
-function as the encoder in eval mode, faster. Under `inference_autocast` either one runs its dense products in
-bfloat16 (fast on CPUs with AMX and on GPUs) and returns float32; the descriptors stay within a cosine of 0.999 of
-the float32 ones (``benchmarks/encode.py`` measures both the speed and the cosine).
+Inference: `airobject_pyg.nn.inference_encoder.InferenceGraphEncoder` built from a trained encoder is its fused copy,
+the same function as the encoder in eval mode, faster (that module reads this one, never the other way round).
+Under `inference_autocast` either one runs its dense products in bfloat16 (fast on CPUs with AMX and on GPUs) and
+returns float32; the descriptors stay within a cosine of 0.999 of the float32 ones (``benchmarks/encode.py``
+measures both the speed and the cosine).
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Iterator
 from functools import partial
-from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
@@ -41,9 +41,6 @@ from torch_geometric.nn import GATConv, MessagePassing
 from torch_geometric.typing import Adj
 
 from airobject_pyg.nn.node_features import NodeFeatures
-
-if TYPE_CHECKING:
-    from airobject_pyg.nn.inference_encoder import InferenceGraphEncoder
 
 ConvFactory = Callable[..., MessagePassing]
 """``conv(in_channels=int, out_channels=int) -> MessagePassing`` with ``forward(x, edge_index) -> [N, C_out]``."""
@@ -369,12 +366,6 @@ class GraphEncoder(nn.Module):
     def reset_parameters(self) -> None:
         """Re-initialise every layer (the residual path to its start at the floor)."""
         _reset(self)
-
-    def for_inference(self) -> InferenceGraphEncoder:
-        """A frozen, faster copy of this encoder in eval mode (`InferenceGraphEncoder`), for inference only."""
-        from airobject_pyg.nn.inference_encoder import InferenceGraphEncoder  # it imports this module
-
-        return InferenceGraphEncoder(self)
 
     def forward(self, batch: Data | Batch) -> NodeFeatures:
         """Encode every node of a batch of object graphs.

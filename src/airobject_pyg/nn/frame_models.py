@@ -13,6 +13,7 @@ import torch
 from torch import Tensor, nn
 from torch_geometric.data import Batch
 
+from .inference_encoder import InferenceGraphEncoder
 from .node_features import NodeFeatures
 
 
@@ -52,9 +53,9 @@ class AirCode(nn.Module):
         return FrameOutput(self.head(nodes.x_s, batch), nodes)
 
     def for_inference(self) -> AirCode:
-        """A frozen copy with the encoder's fast inference path (`GraphEncoder.for_inference`): the same function
-        as this model in eval mode, 2x faster on CPU (benchmarks/encode.py)."""
-        return AirCode(self.encoder.for_inference(), copy.deepcopy(self.head)).requires_grad_(False).eval()
+        """A frozen copy with the encoder's fast inference path (`InferenceGraphEncoder`): the same function as this
+        model in eval mode, 2x faster on CPU (benchmarks/encode.py)."""
+        return AirCode(InferenceGraphEncoder(self.encoder), copy.deepcopy(self.head)).requires_grad_(False).eval()
 
 
 class NetVLADFrames(nn.Module):

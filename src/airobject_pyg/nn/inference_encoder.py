@@ -1,6 +1,6 @@
 """The fused inference copy of the graph attention encoder: the same function as `GraphEncoder` in eval mode, faster.
 
-`GraphEncoder.for_inference` builds `InferenceGraphEncoder`: every BatchNorm folded into the Linear before it, and
+`InferenceGraphEncoder(encoder)` copies a trained `GraphEncoder`: every BatchNorm folded into the Linear before it, and
 for plain `GATConv` layers the merge folded into the head projections with the message passing done as one sparse
 matrix product (`FusedGATMerge`, no ``[E, H, C]`` message tensor); other graph layers run as they are. Under
 `airobject_pyg.nn.encoder.inference_autocast` the dense products run in bfloat16 and the outputs are float32
@@ -166,10 +166,11 @@ def _fusable(conv: MessagePassing) -> bool:
 class InferenceGraphEncoder(nn.Module):
     """A frozen, faster copy of a `GraphEncoder` in eval mode: the same function, for inference only.
 
-    Built by `GraphEncoder.for_inference`. Every BatchNorm is folded into the Linear before it; a plain `GATConv`
-    layer's merge is folded into its head projections and its message passing is one sparse matrix product
-    (`FusedGATMerge`); any other graph layer runs as it is; the location and content heads share one product for
-    their first layers. Weights are copied when it is built: build it again after further training.
+    Built from the encoder it mirrors (``InferenceGraphEncoder(encoder)``). Every BatchNorm is folded into the Linear
+    before it; a plain `GATConv` layer's merge is folded into its head projections and its message passing is one
+    sparse matrix product (`FusedGATMerge`); any other graph layer runs as it is; the location and content heads
+    share one product for their first layers. Weights are copied when it is built: build it again after further
+    training.
 
     Args:
         encoder: The trained encoder.
