@@ -15,8 +15,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from airobject_pyg.data.video import DatasetError, Frame, Video
-from airobject_pyg.features import SIFT, CacheError, FeatureCache, KeypointBackend, settings_key
-from airobject_pyg.features.cache import extract_frame
+from airobject_pyg.features import SIFT, CacheError, FeatureCache, KeypointBackend, extract_frame, settings_key
 from airobject_pyg.io import atomic_write
 from airobject_pyg.pipeline import extract_splits
 

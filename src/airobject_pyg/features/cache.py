@@ -1,16 +1,11 @@
-"""Keypoint extraction over whole datasets, cached per video, resumable, written atomically.
+"""Keypoint extraction over whole datasets, cached per video, resumable, written atomically, shared by processes.
 
 Layout: ``<cache_dir>/<backend name>-<hash of its settings>/<dataset>/<video>.npz`` plus
 ``<cache_dir>/<backend name>-<hash>/settings.json`` (the backend's name, dim and settings, for people); ``<dataset>``
-is the data config's name plus a hash of the dataset's root (`FeatureCache.for_dataset`). Each video
-file holds, for every frame and every object whose mask is non-empty there, the keypoints inside the mask (pixels),
-their descriptors and the mask's box, as flat arrays plus offsets; with a crop embedder (`CropEmbedder`, whose
-settings then join the hash) also each object's box-crop and masked-crop embeddings (``crop``, ``crop_masked``).
-
-Staleness: each video file records the reader's ``fingerprint`` of what the video was read from (image and mask
-files' sizes and modification times, or the video's entries in a JSON file, `airobject_pyg.data.video`); a file
-whose fingerprint differs from the dataset's now is computed again, so edited masks or replaced frames are never
-served from an old cache.
+is the data config's name plus a hash of the dataset's root (`FeatureCache.for_dataset`). What a video file holds,
+how it is checked and when it is stale (another format version, or another fingerprint of the video's files) is
+`airobject_pyg.features.cache_format`; the per-frame work (images, backend, grouping by mask, crop embeddings) is
+`airobject_pyg.features.extraction`.
 
 Resuming: videos with a valid, current file are skipped. Inside a video, the frames done so far are saved to
 ``<video>.partial.npz`` when the extraction is interrupted (any exception, Ctrl-C included) and every
@@ -18,7 +13,8 @@ Resuming: videos with a valid, current file are skipped. Inside a video, the fra
 the last checkpoint. Every file is written to a temporary file in the same directory and moved into place with
 ``os.replace``, so a reader never sees a truncated file; an unreadable file is treated as missing (with a warning)
 and computed again. Two processes extracting one dataset share the work: each video is extracted under a lock file
-(``.<video>.lock``), a process skips videos another one holds and waits for them at the end.
+(``.<video>.lock``), a process skips videos another one holds and waits for them at the end; the jobs of a cluster
+array (or the processes of one run) can also take disjoint shares of the videos (`extract_share`).
 
 Unreadable frames (missing, truncated or undecodable images) stop the extraction with the file's name; with
 ``bad_frames="skip"`` they are recorded as frames with no objects instead, each with a warning, and counted.
@@ -27,91 +23,41 @@ Unreadable frames (missing, truncated or undecodable images) stop the extraction
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import logging
 import os
 import time
 import warnings
-import zipfile
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from filelock import FileLock, Timeout
 from tqdm.auto import tqdm
 
-from airobject_pyg.data.images import UnreadableImageError, read_image
-from airobject_pyg.data.video import DatasetError, Frame, Video, VideoDataset, fingerprint
+from airobject_pyg.data.video import Video, VideoDataset, fingerprint
 from airobject_pyg.features.base import KeypointBackend
+from airobject_pyg.features.cache_format import (
+    FORMAT_VERSION,
+    CacheError,
+    VideoFeatures,
+    check_video_name,
+    dataset_key,
+    file_version,
+    is_current,
+    pack,
+    read_video_file,
+    settings_key,
+)
 from airobject_pyg.features.crops import CropEmbedder
-from airobject_pyg.graphs import mask_box, points_in_mask
+from airobject_pyg.features.extraction import extract_frames
+from airobject_pyg.features.objects import ObjectPoints
+from airobject_pyg.features.objects import object_points as object_points  # re-exported: the tracker imports it here
 from airobject_pyg.io import atomic_write
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 2
-_KEYS = (
-    "version",
-    "name",
-    "source",
-    "image_size",
-    "image_paths",
-    "frame",
-    "object",
-    "box",
-    "offset",
-    "keypoints",
-    "descriptors",
-)
 BAD_FRAMES = ("error", "skip")
-
-Box = tuple[float, float, float, float]
-
-
-class CacheError(ValueError):
-    """A cache file that cannot be used: the message names the file and the problem."""
-
-
-@dataclass(frozen=True)
-class ObjectPoints:
-    """One object in one frame.
-
-    Attributes:
-        keypoints: Pixel positions ``(x, y)`` of the frame's keypoints inside the object's mask, float32 ``[M, 2]``.
-            M may be 0: a non-empty mask with no keypoint in it.
-        descriptors: Their descriptors, float32 ``[M, D]``.
-        box: The mask's bounding box ``(x0, y0, x1, y1)``: inclusive pixel extents (`airobject_pyg.graphs.mask_box`).
-        embeddings: Object-level embeddings by name (`airobject_pyg.features.crops.CROP_KEYS`: the unit box-crop
-            and masked-crop embeddings, float32 ``[C]`` each), empty without a crop embedder.
-    """
-
-    keypoints: np.ndarray
-    descriptors: np.ndarray
-    box: Box
-    embeddings: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.keypoints)
-
-
-@dataclass(frozen=True)
-class VideoFeatures:
-    """The cached features of one video.
-
-    Attributes:
-        name: The video's name.
-        frames: Per frame (in time order), object id -> its points, for every object with a non-empty mask there.
-        image_size: ``(H, W)`` of the frames.
-        image_paths: Each frame's image file, as the dataset reader gave it.
-        source: The reader's fingerprint of the video when it was extracted ("" when the reader has none).
-    """
-
-    name: str
-    frames: list[dict[int, ObjectPoints]]
-    image_size: tuple[int, int]
-    image_paths: tuple[str, ...] = ()
-    source: str = ""
 
 
 @dataclass
@@ -146,224 +92,6 @@ class ExtractStats:
         self.object_frames += len(points)
         self.empty_object_frames += sum(len(p) == 0 for p in points.values())
         self.keypoints += sum(len(p) for p in points.values())
-
-
-def settings_key(backend: KeypointBackend, crops: CropEmbedder | None = None) -> str:
-    """``<backend name>-<first 12 hex digits of the SHA-1 of its settings as sorted JSON>`` (with a crop embedder,
-    of ``{"backend": <its settings>, "crops": <the embedder's>}``)."""
-    settings = backend.settings() if crops is None else {"backend": backend.settings(), "crops": crops.settings()}
-    text = json.dumps(settings, sort_keys=True)
-    return f"{backend.name}-{hashlib.sha1(text.encode()).hexdigest()[:12]}"
-
-
-def object_points(
-    keypoints: np.ndarray, descriptors: np.ndarray, masks: dict[int, np.ndarray]
-) -> dict[int, ObjectPoints]:
-    """Group a frame's keypoints by object mask.
-
-    Args:
-        keypoints: The frame's keypoints ``(x, y)`` in pixels.
-        descriptors: Their descriptors.
-        masks: Object id -> boolean mask; empty masks are left out of the result.
-
-    Returns:
-        Object id -> the keypoints inside its mask (`airobject_pyg.graphs.points_in_mask`: nearest pixel, inside
-        the image), their descriptors and the mask box, in id order.
-
-    Shapes:
-        keypoints ``[N, 2]``, descriptors ``[N, D]``, masks ``[H, W]`` each.
-    """
-    result = {}
-    for obj in sorted(masks):
-        mask = masks[obj]
-        if not mask.any():
-            continue
-        inside = points_in_mask(keypoints, mask)
-        result[obj] = ObjectPoints(keypoints[inside], descriptors[inside], mask_box(mask))
-    return result
-
-
-def _read_frame(frame: Frame, image_size: tuple[int, int], color: bool = False) -> np.ndarray:
-    """A frame's grey (or BGR) image, checked against the video's size and the sizes of its masks."""
-    image = read_image(frame.image_path, color=color)
-    if image.shape[:2] != tuple(image_size):
-        raise DatasetError(
-            f"frame image {frame.image_path} is {image.shape[0]}x{image.shape[1]} (HxW) but its video is "
-            f"{image_size[0]}x{image_size[1]}"
-        )
-    for obj, mask in frame.masks.items():
-        if mask.shape != image.shape[:2]:
-            raise DatasetError(
-                f"mask of object {obj} for frame {frame.image_path} has shape {list(mask.shape)}, "
-                f"but the image is {list(image.shape[:2])}"
-            )
-    return image
-
-
-def embed_objects(
-    crops: CropEmbedder, image: np.ndarray, points: dict[int, ObjectPoints], masks: dict[int, np.ndarray]
-) -> dict[int, ObjectPoints]:
-    """The objects of a frame with their crop embeddings added (`CropEmbedder`; ``image`` is BGR)."""
-    objects = list(points)
-    embedded = crops(image, [points[o].box for o in objects], [masks[o] for o in objects])
-    return {o: replace(points[o], embeddings={k: embedded[k][i] for k in crops.keys}) for i, o in enumerate(objects)}
-
-
-def extract_frames(
-    backend: KeypointBackend,
-    frames: list[Frame],
-    image_size: tuple[int, int],
-    skipped: list[Path] | None = None,
-    crops: CropEmbedder | None = None,
-) -> list[dict[int, ObjectPoints]]:
-    """Read frames' images, run the backend once on them (`KeypointBackend.detect_batch`: one forward pass for the
-    backends that batch) and group each frame's keypoints by object mask.
-
-    Images are decoded in grey for a grey backend and in colour for a `KeypointBackend.color` one (and in colour
-    too, for the crops, when ``crops`` is given).
-
-    Args:
-        backend: The keypoint backend.
-        frames: The frames (image paths and masks).
-        image_size: The video's ``(H, W)``; every image and mask must have it.
-        skipped: If given, an unreadable image (missing, truncated, undecodable) is not an error: its frame gets no
-            objects, a warning names it and its path is appended here.
-        crops: Also embed each object's box crop (`embed_objects`).
-
-    Returns:
-        Per frame, object id -> points, as `object_points` gives (with their embeddings when ``crops`` is given).
-
-    Raises:
-        DatasetError: An image cannot be read (unless ``skipped``), or it or a mask has another size (the message
-            names the file).
-    """
-    images: list[np.ndarray | None] = []
-    colours: list[np.ndarray | None] = []
-    for frame in frames:
-        try:
-            images.append(_read_frame(frame, image_size, color=backend.color))
-            colours.append(images[-1] if backend.color or crops is None else _read_frame(frame, image_size, True))
-        except UnreadableImageError as error:
-            if skipped is None:
-                raise
-            warnings.warn(f"{error}; the frame is skipped (bad_frames=skip)", stacklevel=2)
-            skipped.append(Path(frame.image_path))
-            images.append(None)
-            colours.append(None)
-    detections = iter(backend.detect_batch([image for image in images if image is not None]))
-    result = []
-    for frame, image, colour in zip(frames, images, colours):
-        points = object_points(*next(detections), frame.masks) if image is not None else {}
-        result.append(embed_objects(crops, colour, points, frame.masks) if crops is not None and points else points)
-    return result
-
-
-def extract_frame(backend: KeypointBackend, frame: Frame, image_size: tuple[int, int]) -> dict[int, ObjectPoints]:
-    """`extract_frames` of one frame."""
-    return extract_frames(backend, [frame], image_size)[0]
-
-
-def _check_name(video_name: str) -> str:
-    if not video_name or video_name in (".", "..") or "/" in video_name or os.sep in video_name:
-        raise ValueError(f"video name must be a plain file name (no path separators), got {video_name!r}")
-    return video_name
-
-
-def _pack(
-    name: str,
-    frames: list[dict[int, ObjectPoints]],
-    image_size,
-    image_paths,
-    dim: int,
-    source: str,
-    crop_keys: tuple[str, ...] = (),
-    crop_dim: int = 0,
-) -> dict[str, np.ndarray]:
-    entries = [(t, obj, points) for t, objects in enumerate(frames) for obj, points in objects.items()]
-    counts = np.array([len(p) for _, _, p in entries], dtype=np.int64)
-    embeddings = {
-        key: np.array([p.embeddings[key] for _, _, p in entries], dtype=np.float32).reshape(-1, crop_dim)
-        for key in crop_keys
-    }
-    return embeddings | {
-        "version": np.array(FORMAT_VERSION),
-        "name": np.array(name),
-        "source": np.array(source),
-        "image_size": np.array(image_size, dtype=np.int64),
-        "image_paths": np.array(list(image_paths), dtype=str).reshape(len(frames)),
-        "frame": np.array([t for t, _, _ in entries], dtype=np.int64),
-        "object": np.array([obj for _, obj, _ in entries], dtype=np.int64),
-        "box": np.array([p.box for _, _, p in entries], dtype=np.float64).reshape(-1, 4),
-        "offset": np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-        "keypoints": np.concatenate([p.keypoints for _, _, p in entries] or [np.zeros((0, 2))]).astype(np.float32),
-        "descriptors": np.concatenate([p.descriptors for _, _, p in entries] or [np.zeros((0, dim))]).astype(
-            np.float32
-        ),
-    }
-
-
-def _unpack(
-    path: Path, arrays: dict[str, np.ndarray], dim: int, embedding_keys: tuple[str, ...] = (), crop_dim: int = 0
-) -> VideoFeatures:
-    """Rebuild `VideoFeatures` from the arrays of a file, checking that they are consistent."""
-    missing = [k for k in (*_KEYS, *embedding_keys) if k not in arrays]
-    if missing:
-        raise CacheError(f"cache file {path} lacks the arrays {missing}")
-    if int(arrays["version"]) != FORMAT_VERSION:
-        raise CacheError(f"cache file {path} has format version {int(arrays['version'])}, expected {FORMAT_VERSION}")
-    frame, obj, box, offset = arrays["frame"], arrays["object"], arrays["box"], arrays["offset"]
-    keypoints, descriptors, names = arrays["keypoints"], arrays["descriptors"], arrays["image_paths"]
-    num_entries, num_frames = len(frame), len(names)
-    consistent = (
-        obj.shape == (num_entries,)
-        and box.shape == (num_entries, 4)
-        and offset.shape == (num_entries + 1,)
-        and offset[0] == 0
-        and bool(np.all(np.diff(offset) >= 0))
-        and keypoints.shape == (int(offset[-1]), 2)
-        and descriptors.shape == (int(offset[-1]), dim)
-        and bool(np.all((frame >= 0) & (frame < num_frames)))
-        and all(arrays[k].shape == (num_entries, crop_dim) for k in embedding_keys)
-    )
-    if not consistent:
-        raise CacheError(
-            f"cache file {path} is inconsistent (entries {num_entries}, offsets {list(offset.shape)}, keypoints "
-            f"{list(keypoints.shape)}, descriptors {list(descriptors.shape)}, expected dim {dim}"
-            + "".join(f", {k} {list(arrays[k].shape)}" for k in embedding_keys)
-            + (f", expected crop dim {crop_dim})" if crop_dim else ")")
-        )
-    frames: list[dict[int, ObjectPoints]] = [{} for _ in range(num_frames)]
-    for e in range(num_entries):
-        lo, hi = offset[e], offset[e + 1]
-        frames[int(frame[e])][int(obj[e])] = ObjectPoints(
-            keypoints[lo:hi],
-            descriptors[lo:hi],
-            tuple(float(v) for v in box[e]),
-            {k: arrays[k][e] for k in embedding_keys},
-        )
-    height, width = (int(v) for v in arrays["image_size"])
-    return VideoFeatures(
-        str(arrays["name"]), frames, (height, width), tuple(str(n) for n in names), str(arrays["source"])
-    )
-
-
-def _version(path: Path) -> int | None:
-    """The format version of a cache file, or None when it does not read."""
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            return int(npz["version"])
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
-        return None
-
-
-def _read(path: Path, dim: int, crop_keys: tuple[str, ...] = (), crop_dim: int = 0) -> VideoFeatures:
-    """Read and check a cache file; a `CacheError` naming the file if it is unreadable or inconsistent."""
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
-        raise CacheError(f"cache file {path} is unreadable ({type(error).__name__}: {error})") from error
-    return _unpack(path, arrays, dim, crop_keys, crop_dim)
 
 
 class FeatureCache:
@@ -411,11 +139,7 @@ class FeatureCache:
     def for_dataset(
         cls, cache_dir: str | Path, backend: KeypointBackend, name: str, dataset: VideoDataset, **kwargs
     ) -> FeatureCache:
-        """The cache of a dataset: ``<name>-<first 8 hex digits of the SHA-1 of its resolved root>`` (of its parts'
-        roots, one per line, for a `VideoUnion`).
-
-        The root's hash keeps two datasets of one config name (another ``data.root``, or splits with their own
-        roots) apart; splits read from one root share a directory, so a video in two splits is extracted once.
+        """The cache of a dataset, in its directory `dataset_key` (the config name and a hash of the dataset's root).
 
         Args:
             cache_dir: The cache root.
@@ -424,38 +148,25 @@ class FeatureCache:
             dataset: The dataset; only its ``root`` is read.
             **kwargs: Passed on to `FeatureCache`.
         """
-        parts = getattr(dataset, "parts", None) or [dataset]
-        where = "\n".join(str(Path(p.root).resolve()) for p in parts)
-        return cls(cache_dir, backend, f"{name}-{hashlib.sha1(where.encode()).hexdigest()[:8]}", **kwargs)
+        return cls(cache_dir, backend, dataset_key(name, dataset), **kwargs)
 
     def path(self, video_name: str) -> Path:
         """The file of a video."""
-        return self.directory / f"{_check_name(video_name)}.npz"
+        return self.directory / f"{check_video_name(video_name)}.npz"
 
     def _partial_path(self, video_name: str) -> Path:
-        return self.directory / f"{_check_name(video_name)}.partial.npz"
+        return self.directory / f"{check_video_name(video_name)}.partial.npz"
 
     def _lock_path(self, video_name: str) -> Path:
-        return self.directory / f".{_check_name(video_name)}.lock"
+        return self.directory / f".{check_video_name(video_name)}.lock"
 
     def has(self, video_name: str, source: str | None = None) -> bool:
         """Whether a video has a usable file: it exists, opens, has this format's arrays and, when ``source`` (the
         reader's fingerprint now) is given, was computed from that.
 
-        This reads the archive's index and two small arrays, not the features (cheap for a large cache); `load`
-        checks everything.
+        Cheap for a large cache (`airobject_pyg.features.cache_format.is_current`); `load` checks everything.
         """
-        path = self.path(video_name)
-        if not path.is_file():
-            return False
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                keys = {*_KEYS, *self.crop_keys}
-                if not keys <= set(npz.files) or int(npz["version"]) != FORMAT_VERSION:
-                    return False
-                return source is None or str(npz["source"]) == source
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
-            return False
+        return is_current(self.path(video_name), self.crop_keys, source)
 
     def load(self, video_name: str) -> VideoFeatures:
         """The cached features of a video.
@@ -470,7 +181,7 @@ class FeatureCache:
                 f"no cached features for video {video_name!r} at {path}: run the extraction first "
                 "(python -m airobject_pyg.extract data=<name> features=<backend>)"
             )
-        return _read(path, self.backend.dim, self.crop_keys, self.crop_dim)
+        return read_video_file(path, self.backend.dim, self.crop_keys, self.crop_dim)
 
     def _write(self, path: Path, arrays: dict[str, np.ndarray]) -> None:
         atomic_write(path, lambda f: np.savez(f, **arrays))
@@ -494,7 +205,7 @@ class FeatureCache:
         if not path.is_file():
             return []
         try:
-            partial = _read(path, self.backend.dim, self.crop_keys, self.crop_dim)
+            partial = read_video_file(path, self.backend.dim, self.crop_keys, self.crop_dim)
         except CacheError as error:
             warnings.warn(f"ignoring partial extraction: {error}", stacklevel=3)
             return []
@@ -511,7 +222,7 @@ class FeatureCache:
     def _pack_video(self, video: Video, frames: list[dict[int, ObjectPoints]], source: str) -> dict[str, np.ndarray]:
         paths = [str(f.image_path) for f in video.frames[: len(frames)]]
         size = (video.height, video.width)
-        return _pack(video.name, frames, size, paths, self.backend.dim, source, self.crop_keys, self.crop_dim)
+        return pack(video.name, frames, size, paths, self.backend.dim, source, self.crop_keys, self.crop_dim)
 
     def extract_video(
         self, video: Video, stats: ExtractStats | None = None, progress: bool = False, source: str | None = None
@@ -524,7 +235,7 @@ class FeatureCache:
             progress: Show a progress bar over the frames.
             source: The reader's fingerprint of the video, recorded in the file (see `has`).
         """
-        _check_name(video.name)
+        check_video_name(video.name)
         source = source or ""
         stats = stats if stats is not None else ExtractStats()
         skipped: list[Path] | None = [] if self.bad_frames == "skip" else None
@@ -622,7 +333,7 @@ class FeatureCache:
             if self.has(name):
                 stats.stale += 1
             elif self.path(name).exists():
-                version = _version(self.path(name))
+                version = file_version(self.path(name))
                 if version is not None and version != FORMAT_VERSION:
                     stats.outdated += 1  # an upgrade: reported once, at the end of `extract`
                 else:
