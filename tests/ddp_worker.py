@@ -17,7 +17,7 @@ import torch
 from conftest import SMALL_MODEL, compose_config
 from hydra.utils import instantiate
 
-from airobject_pyg.pipeline import _trainer, make_datamodule
+from airobject_pyg.pipeline import make_datamodule, make_trainer
 
 OVERRIDES = [
     "experiment=baseline_2d",
@@ -48,7 +48,7 @@ def main(out: Path, home: Path) -> None:
     L.seed_everything(0)
     datamodule = make_datamodule(cfg)
     module = instantiate(cfg.stage1.module)
-    trainer = _trainer(cfg, "stage1", 2, True, out)
+    trainer = make_trainer(cfg, "stage1", 2, True, out)
     recorder = Recorder()
     trainer.callbacks.append(recorder)
     trainer.fit(module, datamodule=datamodule)
