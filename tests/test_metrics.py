@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from airobject_pyg.eval.metrics import THRESHOLDS, PRCounts, PRMetric, pr_counts, pr_summary
+from airobject_pyg.eval.metrics import THRESHOLDS, pr_counts, pr_summary
 
 
 def reference_counts(scores, positive, valid, thresholds, decimals):
@@ -131,38 +131,6 @@ def test_no_ground_truth_gives_zero_recall_and_area():
     assert out["pr_auc"] == 0.0 and out["f1"] == 0.0
 
 
-def test_metric_accumulates_like_one_call():
-    gen = torch.Generator().manual_seed(4)
-    parts = []
-    metric = PRMetric()
-    for rows in (3, 8, 1, 5):
-        scores = torch.rand(rows, 6, generator=gen) * 2 - 1
-        positive = torch.rand(rows, 6, generator=gen) < 0.3
-        valid = torch.rand(rows, 6, generator=gen) < 0.8
-        parts.append((scores, positive, valid))
-        metric.update(scores, positive, valid)
-    whole = pr_counts(*(torch.cat(p) for p in zip(*parts)))
-    assert torch.equal(metric.tp, whole.tp) and torch.equal(metric.matches, whole.matches)
-    assert int(metric.gt) == int(whole.gt)
-    assert metric.compute() == pr_summary(*whole)
-
-
-def test_metric_takes_counts_and_resets():
-    metric = PRMetric(thresholds=torch.tensor([0.0, 0.5, 1.0]))
-    counts = PRCounts(torch.tensor([3, 2, 0]), torch.tensor([6, 2, 0]), torch.tensor(4))
-    metric.update(counts)
-    metric.update(counts)
-    out = metric.compute()
-    assert out["curve"]["precision"] == [0.5, 1.0, 1.0]
-    assert out["pr_auc"] == pytest.approx(0.6875)
-    metric.reset()
-    assert int(metric.gt) == 0 and metric.tp.sum() == 0
-    with pytest.raises(ValueError, match="3 thresholds"):
-        metric.update(PRCounts(torch.zeros(51, dtype=torch.long), torch.zeros(51, dtype=torch.long), torch.tensor(0)))
-    with pytest.raises(ValueError, match="no positive/valid"):
-        metric.update(counts, torch.ones(3, dtype=torch.bool))
-
-
 def test_metric_differs_from_torchmetrics_average_precision():
     from torchmetrics.classification import BinaryAveragePrecision
 
@@ -215,10 +183,3 @@ def test_nan_outside_valid_pairs_is_ignored():
     scores = torch.tensor([0.7, float("nan")])
     counts = pr_counts(scores, torch.tensor([True, False]), torch.tensor([True, False]))
     assert int(counts.gt) == 1 and counts.matches[0] == 1
-
-
-def test_metric_thresholds_survive_dtype_casts():
-    metric = PRMetric().half()
-    assert metric.thresholds.dtype == torch.float64 and torch.equal(metric.thresholds, THRESHOLDS)
-    metric.update(torch.tensor([0.02, 0.0201]), torch.tensor([True, False]))
-    assert metric.matches[:3].tolist() == [2, 1, 0]

@@ -119,6 +119,23 @@ def test_stage2_freezes_stage1_parameters_and_batchnorm(tmp_path, tiny_home):
     assert any(not torch.equal(v, stage2.temporal.state_dict()[k]) for k, v in temporal_before.items())
 
 
+def test_validation_metrics_are_registered_once_and_reset_every_epoch(tmp_path, tiny_home):
+    cfg = compose_config("train", tiny("ablation_tcn"), tmp_path, tiny_home)
+    dm = _datamodule(cfg)
+    module = instantiate(cfg.stage2.module, frame_model=resolved(cfg.model.frame_model))
+    assert list(module.val_metrics) == list(module.describer.names)
+    assert all(metric in set(module.modules()) for metric in module.val_metrics.values())  # they move with .to()
+    trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, accelerator="cpu")
+    first, second = (trainer.validate(module, datamodule=dm, verbose=False)[0] for _ in range(2))
+    assert first == second and all(metric.update_count == 0 for metric in module.val_metrics.values())
+    expected = module.describer.for_inference().run(dm.val_dataloader())
+    assert set(first) == {"val/pr_auc"} | {f"val/{name}/pr_auc" for name in expected if name != cfg.model.name}
+    assert "baseline_crop_embedding" not in expected  # no crop embeddings in these features: nothing logged
+    for name, descriptors in expected.items():
+        key = "val/pr_auc" if name == cfg.model.name else f"val/{name}/pr_auc"
+        assert first[key] == pytest.approx(descriptors.score(cfg.stage2.module.negatives)["pr_auc"], abs=1e-6)
+
+
 def test_checkpoint_round_trip_gives_the_same_numbers(tmp_path, tiny_home):
     cfg = compose_config(
         "train", [*tiny("ablation_tcn"), "stage1.max_epochs=1", "stage2.max_epochs=1"], tmp_path, tiny_home

@@ -15,7 +15,7 @@ from torch_geometric.utils import scatter
 
 import airobject_pyg.eval.protocol as protocol_module
 from airobject_pyg.data.tracks import ObjectTrack
-from airobject_pyg.eval.metrics import PRMetric, pr_counts, pr_summary
+from airobject_pyg.eval.metrics import pr_counts, pr_summary
 from airobject_pyg.eval.protocol import (
     QUERY,
     REFERENCE,
@@ -162,10 +162,9 @@ def test_protocol_counts_match_numpy_reference():
         loader = DataLoader(evaluation_items(tracks_of(data)), batch_size=64, collate_fn=collate)
         d = Describer(MeanOfNodes(), "frames", mean_name=None).run(loader)[FLOOR_NAME]
         q, r = d.side == QUERY, d.side == REFERENCE
-        metric = PRMetric()
-        counts = descriptor_counts(d.desc[q], d.obj[q], d.video[q], d.desc[r], d.obj[r], d.video[r], negatives, metric)
+        counts = descriptor_counts(d.desc[q], d.obj[q], d.video[q], d.desc[r], d.obj[r], d.video[r], negatives)
         assert counts.tp.tolist() == ref_counts["tp"] and counts.matches.tolist() == ref_counts["matches"]
-        assert int(counts.gt) == ref_counts["gt"] and metric.compute() == pr_summary(*counts)
+        assert int(counts.gt) == ref_counts["gt"]
 
 
 def test_batch_size_does_not_change_the_numbers():
@@ -258,15 +257,15 @@ def test_pairwise_scores_equal_descriptor_scores_and_ignore_other_videos():
         score_counts(masked, qo, qv, ro, rv, "cross_video")
 
 
-def test_metric_over_videos_equals_one_call():
+def test_counts_over_videos_sum_to_one_call():
     (qd, qo, qv), (rd, ro, rv) = _descriptors(make_dataset(seed=4), 2)
     whole = descriptor_counts(qd, qo, qv, rd, ro, rv, "within_video")
-    metric = PRMetric()
+    parts = []
     for video in qv.unique():
         q, r = qv == video, rv == video
-        descriptor_counts(qd[q], qo[q], qv[q], rd[r], ro[r], rv[r], "within_video", metric)
-    assert torch.equal(metric.tp, whole.tp) and torch.equal(metric.matches, whole.matches)
-    assert int(metric.gt) == int(whole.gt)
+        parts.append(descriptor_counts(qd[q], qo[q], qv[q], rd[r], ro[r], rv[r], "within_video"))
+    assert torch.equal(sum(p.tp for p in parts), whole.tp) and torch.equal(sum(p.matches for p in parts), whole.matches)
+    assert sum(int(p.gt) for p in parts) == int(whole.gt)
 
 
 def test_video_with_one_object_has_only_positives():
@@ -305,14 +304,13 @@ def test_bad_inputs_are_named():
         score_counts(torch.rand(3), lab, lab, lab, lab)
 
 
-def test_evaluate_functions_summarise_and_feed_the_metric():
+def test_evaluate_functions_summarise_the_counts():
     gen = torch.Generator().manual_seed(6)
     q, r = torch.randn(12, 4, generator=gen), torch.randn(9, 4, generator=gen)
     qo, ro = torch.randint(0, 3, (12,), generator=gen), torch.randint(0, 3, (9,), generator=gen)
     qv, rv = torch.randint(0, 2, (12,), generator=gen), torch.randint(0, 2, (9,), generator=gen)
-    metric = PRMetric()
-    out = evaluate_descriptors(q, qo, qv, r, ro, rv, "cross_video", metric)
-    assert out == pr_summary(*descriptor_counts(q, qo, qv, r, ro, rv, "cross_video")) == metric.compute()
+    out = evaluate_descriptors(q, qo, qv, r, ro, rv, "cross_video")
+    assert out == pr_summary(*descriptor_counts(q, qo, qv, r, ro, rv, "cross_video"))
     scores = torch.nn.functional.normalize(q, dim=1) @ torch.nn.functional.normalize(r, dim=1).T
     assert evaluate_scores(scores, qo, qv, ro, rv, "cross_video") == out
     assert evaluate_scores(scores, qo, qv, ro, rv) == evaluate_descriptors(q, qo, qv, r, ro, rv)

@@ -118,6 +118,13 @@ class Describer:
         self.bf16 = bf16
         self.floor_name = floor_name
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The results names of every method `__call__` reports, in its order (the crop floors, `CROP_FLOOR_NAMES`,
+        only for batches that carry crop embeddings)."""
+        floors = (self.floor_name, *CROP_FLOOR_NAMES.values()) if self.floor_name else ()
+        return tuple(n for n in (self.frame_name, self.mean_name, *floors, self.temporal_name) if n)
+
     def for_inference(self) -> Describer:
         """The same describer over the frame model's fast inference copy, when it has one (`AirCode`)."""
         fast = getattr(self.frame_model, "for_inference", None)

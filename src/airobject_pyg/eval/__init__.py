@@ -1,6 +1,6 @@
 """The evaluation protocol (docs/METHOD.md 3), its PR metric, results files and PR-curve plots."""
 
-from airobject_pyg.eval.metrics import DECIMALS, THRESHOLDS, PRCounts, PRMetric, pr_counts, pr_summary
+from airobject_pyg.eval.metrics import DECIMALS, THRESHOLDS, PRCounts, pr_counts, pr_summary
 from airobject_pyg.eval.plots import plot_pr_curves, plot_pr_panels
 from airobject_pyg.eval.protocol import (
     NEGATIVES,
@@ -25,7 +25,6 @@ __all__ = [
     "REFERENCE",
     "THRESHOLDS",
     "PRCounts",
-    "PRMetric",
     "ResultsError",
     "chunk",
     "descriptor_counts",

@@ -3,8 +3,14 @@
 A query-reference pair is a *match* at threshold ``rho`` when its score, rounded to 4 decimals, is strictly greater
 than ``rho``; it is a *true positive* when it matches and is a ground-truth pair. Counts are summed over all videos
 (and batches) before precision and recall are taken, so the metric is a sum of integer counts per threshold: the
-functional `pr_counts` gives them for one block of pairs, `PRMetric` accumulates them (and sums them across
-processes), `pr_summary` turns them into the curve, its area and the best F1.
+functional `pr_counts` gives them for one block of pairs, `pr_summary` turns them into the curve, its area and the
+best F1. (Validation gathers descriptors, not counts, across batches and processes, because a query and its
+references may sit in different batches: `airobject_pyg.eval.protocol.ProtocolMetric`.)
+
+This is not torchmetrics' ``AveragePrecision``/``BinaryPrecisionRecallCurve``: those step-integrate precision over
+every distinct score with ``score >= threshold``, and squash scores outside [0, 1] with a sigmoid; the paper's
+number is the trapezoid over 51 fixed thresholds with ``score > rho`` on scores rounded to 4 decimals, a different
+value (docs/METHOD.md 3), so it is computed here.
 """
 
 from __future__ import annotations
@@ -13,7 +19,6 @@ from typing import NamedTuple
 
 import torch
 from torch import Tensor
-from torchmetrics import Metric
 
 #: The authors' thresholds ``rho = i / 50`` for ``i = 0..50``, in float64 so that they equal the scores rounded to
 #: 4 decimals exactly where they should (``torch.linspace(0, 1, 51)`` in float32 is off by an ulp at some steps).
@@ -169,67 +174,3 @@ def pr_summary(tp: Tensor, matches: Tensor, gt: Tensor | int, thresholds: Tensor
             "f1": f1.tolist(),
         },
     }
-
-
-class PRMetric(Metric):
-    """The evaluation protocol's PR metric: counts per threshold summed over updates (and processes).
-
-    ``update`` takes one block of pairs (e.g. one video's query x reference scores) and adds its `pr_counts`;
-    ``compute`` gives `pr_summary` of the sums. All states are sums, so DDP reduction and accumulation over many
-    updates give exactly the counts of one call on all pairs at once.
-
-    This is not torchmetrics' ``AveragePrecision``/``BinaryPrecisionRecallCurve``: those step-integrate precision
-    over every distinct score with ``score >= threshold``, and squash scores outside [0, 1] with a sigmoid; the
-    paper's number is the trapezoid over 51 fixed thresholds with ``score > rho`` on scores rounded to 4 decimals,
-    a different value (docs/METHOD.md 3), so it is computed here.
-
-    Args:
-        thresholds: Strictly increasing thresholds ``[T]``; defaults to `THRESHOLDS`.
-        decimals: Rounding of the scores before comparison (see `pr_counts`).
-        **kwargs: Passed to `torchmetrics.Metric`.
-    """
-
-    is_differentiable = False
-    higher_is_better = True
-    full_state_update = False
-
-    def __init__(self, thresholds: Tensor = THRESHOLDS, decimals: int | None = DECIMALS, **kwargs) -> None:
-        super().__init__(**kwargs)
-        thresholds = _check_thresholds(thresholds)
-        self.decimals = decimals
-        # A plain attribute, not a buffer: a module-wide ``.half()``/``.to(bfloat16)`` must not round the thresholds.
-        self.thresholds = thresholds
-        num = thresholds.numel()
-        self.add_state("tp", default=torch.zeros(num, dtype=torch.long), dist_reduce_fx="sum")
-        self.add_state("matches", default=torch.zeros(num, dtype=torch.long), dist_reduce_fx="sum")
-        self.add_state("gt", default=torch.zeros((), dtype=torch.long), dist_reduce_fx="sum")
-
-    def update(self, scores: Tensor | PRCounts, positive: Tensor | None = None, valid: Tensor | None = None) -> None:
-        """Add the counts of one block of pairs.
-
-        Args:
-            scores: Pairwise scores (see `pr_counts`), or `PRCounts` already computed for these thresholds (e.g. by
-                `airobject_pyg.eval.protocol.evaluate_descriptors`), which are added as they are.
-            positive: Ground-truth pairs, bool like ``scores``; required with scores, not allowed with counts.
-            valid: Pairs that take part, bool like ``scores``, or None for all; not allowed with counts.
-        """
-        if isinstance(scores, PRCounts):
-            if positive is not None or valid is not None:
-                raise ValueError("update with PRCounts takes no positive/valid masks")
-            counts = scores
-        else:
-            if positive is None:
-                raise ValueError("update with scores needs the positive mask")
-            counts = pr_counts(scores, positive, valid, self.thresholds, self.decimals)
-        if counts.tp.shape != self.tp.shape or counts.matches.shape != self.matches.shape:
-            raise ValueError(
-                f"counts must have {self.tp.numel()} thresholds, got tp {tuple(counts.tp.shape)} and matches "
-                f"{tuple(counts.matches.shape)}"
-            )
-        self.tp += counts.tp.to(self.tp)
-        self.matches += counts.matches.to(self.matches)
-        self.gt += counts.gt.to(self.gt).reshape(())
-
-    def compute(self) -> dict:
-        """`pr_summary` of the summed counts."""
-        return pr_summary(self.tp, self.matches, self.gt, self.thresholds)

@@ -13,8 +13,9 @@ video's trailing frames; this protocol uses every frame it is given, i.e. all fr
 
 The functions here are model-agnostic: an object's number of valid frames in, its items' sides and frame positions
 out (`evaluation_positions`, which `airobject_pyg.lightning.datamodule.evaluation_items` uses); descriptors (or pairwise
-scores) and their labels in, `PRCounts` out (`descriptor_counts`, `score_counts`, optionally into a `PRMetric`) or
-straight to the `pr_summary` (`evaluate_descriptors`, `evaluate_scores`). A frame is valid with at least
+scores) and their labels in, `PRCounts` out (`descriptor_counts`, `score_counts`) or straight
+to the `pr_summary` (`evaluate_descriptors`, `evaluate_scores`); `ProtocolMetric` gathers the items of a validation
+epoch over batches and processes. A frame is valid with at least
 `airobject_pyg.data.tracks.MIN_KEYPOINTS` keypoints inside the object's mask.
 """
 
@@ -29,7 +30,7 @@ from torch import Tensor
 from torchmetrics import Metric
 from torchmetrics.utilities import dim_zero_cat
 
-from airobject_pyg.eval.metrics import DECIMALS, THRESHOLDS, PRCounts, PRMetric, pr_counts, pr_summary
+from airobject_pyg.eval.metrics import DECIMALS, THRESHOLDS, PRCounts, pr_counts, pr_summary
 
 #: The two sides of the protocol, as the ``side`` label of an evaluation item.
 QUERY, REFERENCE = 0, 1
@@ -165,7 +166,6 @@ def descriptor_counts(
     ref_obj: Tensor,
     ref_video: Tensor,
     negatives: Negatives = "within_video",
-    metric: PRMetric | None = None,
     thresholds: Tensor = THRESHOLDS,
     decimals: int | None = DECIMALS,
 ) -> PRCounts:
@@ -183,7 +183,6 @@ def descriptor_counts(
         ref_obj: Object label per reference ``[R]``.
         ref_video: Video label per reference ``[R]``.
         negatives: ``"within_video"`` (the paper) or ``"cross_video"``.
-        metric: If given, the counts are also added to it.
         thresholds: Strictly increasing thresholds ``[T]``.
         decimals: Rounding of the similarities before comparison (see `pr_counts`).
 
@@ -231,10 +230,7 @@ def descriptor_counts(
             if q_rows.numel() and r_rows.numel():
                 yield from block_counts(q_rows, r_rows)
 
-    counts = _sum_counts(all_counts(), _num_thresholds(thresholds), query.device)
-    if metric is not None:
-        metric.update(counts)
-    return counts
+    return _sum_counts(all_counts(), _num_thresholds(thresholds), query.device)
 
 
 def _num_thresholds(thresholds: Tensor) -> int:
@@ -250,7 +246,6 @@ def score_counts(
     ref_obj: Tensor,
     ref_video: Tensor,
     negatives: Negatives = "within_video",
-    metric: PRMetric | None = None,
     thresholds: Tensor = THRESHOLDS,
     decimals: int | None = DECIMALS,
 ) -> PRCounts:
@@ -266,7 +261,6 @@ def score_counts(
         ref_obj: Object label per reference ``[R]``.
         ref_video: Video label per reference ``[R]``.
         negatives: ``"within_video"`` (the paper) or ``"cross_video"``.
-        metric: If given, the counts are also added to it.
         thresholds: Strictly increasing thresholds ``[T]``.
         decimals: Rounding of the scores before comparison (see `pr_counts`).
 
@@ -286,10 +280,7 @@ def score_counts(
     positive, valid = pair_masks(
         query_obj.to(device), query_video.to(device), ref_obj.to(device), ref_video.to(device), negatives
     )
-    counts = pr_counts(scores, positive, valid, thresholds, decimals)
-    if metric is not None:
-        metric.update(counts)
-    return counts
+    return pr_counts(scores, positive, valid, thresholds, decimals)
 
 
 def evaluate_descriptors(
@@ -300,16 +291,12 @@ def evaluate_descriptors(
     ref_obj: Tensor,
     ref_video: Tensor,
     negatives: Negatives = "within_video",
-    metric: PRMetric | None = None,
     thresholds: Tensor = THRESHOLDS,
     decimals: int | None = DECIMALS,
 ) -> dict:
-    """The `pr_summary` of `descriptor_counts` (same arguments): PR-AUC, best-F1 point and curve of one set.
-
-    With ``metric`` the counts are also added to it (its ``compute`` then summarises everything it was given).
-    """
+    """The `pr_summary` of `descriptor_counts` (same arguments): PR-AUC, best-F1 point and curve of one set."""
     counts = descriptor_counts(
-        query_desc, query_obj, query_video, ref_desc, ref_obj, ref_video, negatives, metric, thresholds, decimals
+        query_desc, query_obj, query_video, ref_desc, ref_obj, ref_video, negatives, thresholds, decimals
     )
     return pr_summary(*counts, thresholds=thresholds)
 
@@ -321,15 +308,11 @@ def evaluate_scores(
     ref_obj: Tensor,
     ref_video: Tensor,
     negatives: Negatives = "within_video",
-    metric: PRMetric | None = None,
     thresholds: Tensor = THRESHOLDS,
     decimals: int | None = DECIMALS,
 ) -> dict:
-    """The `pr_summary` of `score_counts` (same arguments) for methods that score pairs.
-
-    With ``metric`` the counts are also added to it.
-    """
-    counts = score_counts(scores, query_obj, query_video, ref_obj, ref_video, negatives, metric, thresholds, decimals)
+    """The `pr_summary` of `score_counts` (same arguments) for methods that score pairs."""
+    counts = score_counts(scores, query_obj, query_video, ref_obj, ref_video, negatives, thresholds, decimals)
     return pr_summary(*counts, thresholds=thresholds)
 
 

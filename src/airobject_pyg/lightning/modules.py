@@ -28,31 +28,38 @@ def negative_groups(train_negatives: str, video: torch.Tensor) -> torch.Tensor |
 
 
 class _EvalMixin:
-    """Validation: each method's descriptors of the val items go into a `ProtocolMetric` (states gathered over
-    processes), whose PR-AUC is logged at epoch end: the same number on 1 process and on N."""
+    """Validation: each method's descriptors of the val items go into that method's `ProtocolMetric` (states gathered
+    over processes), whose PR-AUC is logged at epoch end: the same number on 1 process and on N.
+
+    The metrics are registered once, in ``__init__`` (`register_val_metrics`: a ``ModuleDict`` keyed by the
+    describer's method names), so they move with the module to its device; each is reset after its epoch's number is
+    logged. A method that got no items (a crop floor when the features carry no crop embeddings) logs nothing.
+    """
 
     describer: Describer
     negatives: str
     main_method: str
+    val_metrics: torch.nn.ModuleDict
+
+    def register_val_metrics(self) -> None:
+        """One `ProtocolMetric` per method the describer reports (`Describer.names`), as ``self.val_metrics``."""
+        self.val_metrics = torch.nn.ModuleDict({name: ProtocolMetric(self.negatives) for name in self.describer.names})
 
     def on_validation_epoch_start(self) -> None:
-        self._val_metrics: dict[str, ProtocolMetric] = {}
         # The fused inference copy of the frame model (the same function in eval mode, about 2x faster), built from
         # the weights of this epoch.
         self._val_describer = self.describer.for_inference()
 
     def validation_step(self, batch, batch_idx: int) -> None:
         for name, d in self._val_describer(batch).items():
-            if name not in self._val_metrics:
-                self._val_metrics[name] = ProtocolMetric(self.negatives).to(d.desc.device)
-            self._val_metrics[name].update(d.desc, d.obj, d.video, d.side)
+            self.val_metrics[name].update(d.desc, d.obj, d.video, d.side)
 
     def on_validation_epoch_end(self) -> None:
-        for name, metric in self._val_metrics.items():
-            summary = metric.compute()
-            key = "val/pr_auc" if name == self.main_method else f"val/{name}/pr_auc"
-            self.log(key, summary["pr_auc"], prog_bar=name == self.main_method, batch_size=1)
-        self._val_metrics = {}
+        for name, metric in self.val_metrics.items():
+            if metric.update_count:
+                key = "val/pr_auc" if name == self.main_method else f"val/{name}/pr_auc"
+                self.log(key, metric.compute()["pr_auc"], prog_bar=name == self.main_method, batch_size=1)
+            metric.reset()
 
 
 class FrameModule(_EvalMixin, L.LightningModule):
@@ -103,6 +110,7 @@ class FrameModule(_EvalMixin, L.LightningModule):
         self.negatives = negatives
         self.main_method = name
         self.describer = Describer(self.frame_model, name, mean_name=mean_name)
+        self.register_val_metrics()
 
     def on_fit_start(self) -> None:
         """Models with a data-dependent start (NetVLAD's centroids) take it from the training data, once."""
@@ -190,6 +198,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         self.negatives = negatives
         self.main_method = name
         self.describer = Describer(self.frame_model, frame_name, self.temporal, name, mean_name=mean_name)
+        self.register_val_metrics()
 
     def load_frame_model(self, state_dict: dict[str, torch.Tensor]) -> None:
         """Take the stage-1 weights (strict: a checkpoint of another config fails here, with the keys)."""
