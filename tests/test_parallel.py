@@ -28,12 +28,13 @@ from airobject_pyg.pipeline import make_datamodule
 TESTS = Path(__file__).parent
 
 
-def test_two_ddp_processes_train_disjoint_batches_to_the_same_weights(tmp_path, tiny_home):
+@pytest.mark.parametrize("experiment", ["baseline_2d", "baseline_netvlad"])
+def test_two_ddp_processes_train_disjoint_batches_to_the_same_weights(experiment, tmp_path, tiny_home):
     out = tmp_path / "ddp"
     out.mkdir()
     env = {**os.environ, "PYTHONPATH": str(TESTS), "OMP_NUM_THREADS": "1"}
     done = subprocess.run(
-        [sys.executable, str(TESTS / "ddp_worker.py"), str(out), str(tiny_home)],
+        [sys.executable, str(TESTS / "ddp_worker.py"), str(out), str(tiny_home), experiment],
         env=env,
         capture_output=True,
         text=True,
@@ -46,14 +47,15 @@ def test_two_ddp_processes_train_disjoint_batches_to_the_same_weights(tmp_path, 
         seen = [{k for b in r["batches"][3 * epoch : 3 * epoch + 3] for k in b} for r in ranks]
         assert seen[0] and seen[1] and not seen[0] & seen[1], f"epoch {epoch}: the ranks share frames"
     assert ranks[0]["batches"][:3] != ranks[0]["batches"][3:]  # a new order each epoch
+    assert ranks[0]["start"] == ranks[1]["start"]  # one start (NetVLAD: rank 0's k-means, broadcast)
     assert ranks[0]["checksum"] == ranks[1]["checksum"]  # gradients averaged: one model on both
     assert ranks[0]["pr_auc"] == ranks[1]["pr_auc"]
 
     # One process validating rank 0's final weights gets the number the two processes logged together.
     sys.path.insert(0, str(TESTS))
-    from ddp_worker import OVERRIDES
+    from ddp_worker import overrides
 
-    cfg = compose_config("train", [o for o in OVERRIDES if not o.startswith("trainer")], tmp_path / "one", tiny_home)
+    cfg = compose_config("train", overrides(experiment), tmp_path / "one", tiny_home)
     module = instantiate(cfg.stage1.module)
     module.frame_model.load_state_dict(torch.load(out / "weights.pt"))
     trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_checkpointing=False)

@@ -9,11 +9,12 @@ import pytest
 import torch
 from conftest import CONF_DIR, SMALL_MODEL, SMALL_SEMANTIC, compose_config, shared_data
 from hydra.utils import instantiate
+from lightning.pytorch.utilities import rank_zero_only
 
 from airobject_pyg import evaluate, train
 from airobject_pyg.lightning.modules import FrameModule, SequenceModule
 from airobject_pyg.pipeline import evaluate as evaluate_module
-from airobject_pyg.pipeline import make_datamodule, resolved
+from airobject_pyg.pipeline import evaluate_and_write, make_datamodule, resolved
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 NETVLAD_SMALL = ["model.frame_model.netvlad.num_clusters=4"]
@@ -134,6 +135,17 @@ def test_validation_metrics_are_registered_once_and_reset_every_epoch(tmp_path, 
     for name, descriptors in expected.items():
         key = "val/pr_auc" if name == cfg.model.name else f"val/{name}/pr_auc"
         assert first[key] == pytest.approx(descriptors.score(cfg.stage2.module.negatives)["pr_auc"], abs=1e-6)
+
+
+def test_only_process_zero_writes_the_results(tmp_path, tiny_home, monkeypatch):
+    cfg = compose_config("train", tiny("baseline_2d"), tmp_path, tiny_home)
+    dm, module = _datamodule(cfg), _stage1(cfg)
+    monkeypatch.setattr(rank_zero_only, "rank", 1)
+    assert evaluate_and_write(cfg, dm, module, tmp_path / "rank1")
+    assert not (tmp_path / "rank1").exists()
+    monkeypatch.setattr(rank_zero_only, "rank", 0)
+    evaluate_and_write(cfg, dm, module, tmp_path / "rank0")
+    assert {p.name for p in (tmp_path / "rank0").iterdir()} == {"results.json", "pr_curve.png"}
 
 
 def test_checkpoint_round_trip_gives_the_same_numbers(tmp_path, tiny_home):

@@ -113,10 +113,20 @@ class FrameModule(_EvalMixin, L.LightningModule):
         self.register_val_metrics()
 
     def on_fit_start(self) -> None:
-        """Models with a data-dependent start (NetVLAD's centroids) take it from the training data, once."""
+        """Models with a data-dependent start (NetVLAD's centroids) take it from the training data, once.
+
+        It is computed on process 0 (from its share of the training batches) and broadcast: DDP has already made
+        the processes' parameters equal when this hook runs, so a start computed on every process from its own
+        share would make them train different models.
+        """
         initialise = getattr(self.frame_model, "initialise", None)
-        if initialise is not None:
+        if initialise is None:
+            return
+        if self.trainer.is_global_zero:
             initialise(batch.to(self.device) for batch in self.trainer.datamodule.train_dataloader())
+        # CPU copies: a pickled CUDA tensor would be unpickled onto process 0's device on every process.
+        state = {k: v.cpu() for k, v in self.frame_model.state_dict().items()}
+        self.frame_model.load_state_dict(self.trainer.strategy.broadcast(state, src=0), strict=True)
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         out = self.frame_model(batch)

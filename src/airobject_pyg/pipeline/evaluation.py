@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 
 import lightning as L
+from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from ..config import resolved
@@ -41,8 +42,11 @@ def evaluate(
 def evaluate_and_write(
     cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, run_dir: Path, split: str = "test"
 ) -> dict:
-    """Evaluate and write ``results.json`` and ``pr_curve.png`` into the run directory."""
+    """Evaluate and write ``results.json`` and ``pr_curve.png`` into the run directory (process 0 only: under DDP
+    every process evaluates, and gets the same numbers)."""
     results = evaluate(cfg, datamodule, module, split)
+    if rank_zero_only.rank != 0:
+        return results
     meta = {
         "dataset": cfg.data.name,
         # A split's role, not its name: a "test" split that chose epochs (or settings) is labelled "val".
