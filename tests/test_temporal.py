@@ -23,12 +23,17 @@ from airobject_pyg.nn.temporal import (
     TCN,
     AttentionTCN,
     ConcatSLPSeqNet,
+    FrameSeqNet,
+    FrameStats,
+    MeanDescriptor,
     MeanOfFrames,
+    PooledEncoder,
     TemporalGAT,
     UniqueFeaturesTCN,
+    frame_stats,
     temporal_knn_edges,
 )
-from airobject_pyg.sequence import collate, make_sequence
+from airobject_pyg.sequence import collate, frame_to_sequence, make_sequence
 
 D_O = 12
 D_P = 5
@@ -401,3 +406,98 @@ def test_batched_equals_alone_for_any_shape(sizes, name, seed):
     batched = run(encoder, samples)
     for b, seq in enumerate(samples):
         torch.testing.assert_close(batched[b : b + 1], run(encoder, [seq]), atol=1e-5, rtol=0)
+
+
+# Every encoder that pools per frame first, the untrained floor included: one definition of its pooling for batches,
+# cached stage 2 and streaming (`PooledEncoder`).
+POOLED = {
+    "tcn": lambda: TCN(D_O),
+    "tcn_normalize_frames": lambda: TCN(D_O, normalize_frames=True),
+    "slp": lambda: SLP(D_O),
+    "mean_of_frames": lambda: MeanOfFrames(D_O),
+    "seqnet": lambda: FrameSeqNet(d_p=D_O // 3, num_clusters=3, out_dim=10),
+    "floor": lambda: MeanDescriptor(D_P),
+}
+
+
+def pooled(name: str) -> PooledEncoder:
+    torch.manual_seed(0)
+    encoder = POOLED[name]().double().eval()
+    with torch.no_grad():  # a TCN's bias starts at 0; one that is not keeps the test honest
+        for p in encoder.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    return encoder
+
+
+def one_frame_stats(frame: FrameSample) -> FrameStats:
+    """A frame's statistics computed from it alone, as the feature cache and a tracker compute them."""
+    batch = collate([make_sequence([frame.graph], obj=0, video=0)])
+    feats = NodeFeatures(frame.x_s, frame.x_l)
+    return frame_stats(batch, feats, frame.desc[None], keypoints=True)
+
+
+def test_the_pooled_encoders_are_those_that_cache_and_stream():
+    for name in POOLED:
+        assert isinstance(POOLED[name](), PooledEncoder) and POOLED[name]().supports_frame_sums
+    for name in ENCODERS:
+        encoder = ENCODERS[name]()
+        assert encoder.streams == isinstance(encoder, PooledEncoder) == (name in POOLED)
+
+
+@pytest.mark.parametrize("name", POOLED)
+def test_batch_cached_and_streaming_descriptors_are_equal(name):
+    encoder = pooled(name)
+    samples = make_samples(SIZES, seed=16)
+    with torch.no_grad():
+        batched = run(encoder, samples)
+        batch, _, _ = assemble(samples)
+        rows = FrameStats.cat([one_frame_stats(f) for seq in samples for f in seq])
+        cached = encoder.from_frame_stats(rows, frame_to_sequence(batch), len(SIZES))
+        atol = 1e-12 if batched.dtype == torch.float64 else 1e-6  # the floor reads the float32 keypoints
+        torch.testing.assert_close(cached, batched, atol=atol, rtol=0)
+        for seq in samples:  # each object's state, folded frame by frame; its descriptor after every frame
+            state = encoder.init_state(1, dtype=batched.dtype)
+            for t, frame in enumerate(seq):
+                state = encoder.update(state, one_frame_stats(frame))
+                torch.testing.assert_close(encoder.readout(state), run(encoder, [seq[: t + 1]]), atol=atol, rtol=0)
+    torch.testing.assert_close(batched.norm(dim=1), torch.ones(len(SIZES), dtype=batched.dtype))
+
+
+@pytest.mark.parametrize("name", POOLED)
+def test_one_update_moves_many_objects_at_once(name):
+    """A frame with several objects: their states in one ``[K, S + 1]`` tensor, one update, one readout."""
+    encoder = pooled(name)
+    samples = make_samples([[3, 2], [1, 4], [2, 2]], seed=17)
+    with torch.no_grad():
+        expected = run(encoder, samples)
+        state = encoder.init_state(len(samples), dtype=expected.dtype)
+        for t in range(2):
+            frame_rows = FrameStats.cat([one_frame_stats(seq[t]) for seq in samples])
+            state = encoder.update(state, frame_rows)
+        torch.testing.assert_close(encoder.readout(state), expected, atol=1e-6, rtol=0)
+        with pytest.raises(ValueError, match=r"state must be \[K=3, S \+ 1="):
+            encoder.update(state[:1], frame_rows)
+
+
+def test_a_seqnet_with_a_longer_filter_caches_but_does_not_stream():
+    encoder = FrameSeqNet(d_p=D_O // 3, num_clusters=3, out_dim=10, kernel=2).double().eval()
+    samples = make_samples([[2, 3], [1, 1, 2]], seed=18)
+    batch, _, _ = assemble(samples)
+    rows = FrameStats.cat([one_frame_stats(f) for seq in samples for f in seq])
+    with torch.no_grad():
+        torch.testing.assert_close(
+            encoder.from_frame_stats(rows, frame_to_sequence(batch), 2), run(encoder, samples), atol=1e-12, rtol=0
+        )
+    assert not encoder.streams
+    with pytest.raises(ValueError, match="does not stream"):
+        encoder.init_state(1)
+
+
+def test_the_floor_is_the_mean_of_the_unit_keypoint_descriptors():
+    samples = make_samples(SIZES, seed=19)
+    out = run(MeanDescriptor(D_P), samples)
+    for b, seq in enumerate(samples):
+        x = torch.cat([f.graph.x for f in seq])
+        torch.testing.assert_close(out[b], F.normalize(F.normalize(x, dim=1).mean(dim=0), dim=0))
+    with pytest.raises(ValueError, match=r"batch.x must be \[N="):
+        run(MeanDescriptor(D_P + 1), samples)

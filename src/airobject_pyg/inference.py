@@ -14,7 +14,7 @@ from torch_geometric.utils import scatter
 from .eval.protocol import QUERY, REFERENCE, evaluate_descriptors, evaluate_scores
 from .nn.baselines import local_matching_scores
 from .nn.encoder import inference_autocast
-from .nn.temporal import MeanOfFrames
+from .nn.temporal import MeanDescriptor, MeanOfFrames
 from .sequence import frame_to_sequence, total_frames
 
 
@@ -56,13 +56,13 @@ instead (`airobject_pyg.features.crops`). Reported when the features carry crop 
 
 
 def mean_descriptor(batch: Batch) -> Tensor:
-    """The untrained floor: the mean of an item's L2-normalised keypoint descriptors (all its frames), L2.
+    """The untrained floor: the mean of an item's L2-normalised keypoint descriptors (all its frames), L2
+    (`MeanDescriptor`, the floor as a pooled temporal encoder).
 
     Shapes:
         ``batch.x`` ``[N, D_p]`` -> ``[B, D_p]``, one unit row per item.
     """
-    mean = scatter(F.normalize(batch.x.float(), dim=1), batch.batch, dim=0, dim_size=batch.num_graphs, reduce="mean")
-    return F.normalize(mean, dim=1)
+    return MeanDescriptor(batch.x.size(1))(None, batch)
 
 
 def mean_of_frame_rows(rows: Tensor, batch: Batch) -> Tensor:

@@ -2,10 +2,10 @@
 
 With the graph encoder frozen (and in eval mode: BatchNorm uses its running averages, attention stays inside each
 frame's graph), a frame's node features depend on that frame's keypoints only. The temporal encoders that pool per
-frame before anything else (`TCN`, `SLP`, `MeanOfFrames`) need only, per frame, the sum of its nodes' ``x_s``, its
-node count and its 2D descriptor (`TemporalEncoder.from_frame_sums`); SeqNet over frozen NetVLAD frames
-(`FrameSeqNet`) needs the frame descriptor alone. So those are computed once for every frame of every training
-track, and each stage-2 step gathers its sequences' rows instead of re-running the encoder.
+frame before anything else (`PooledEncoder`: `TCN`, `SLP`, `MeanOfFrames`, `FrameSeqNet`) need only, per frame, the
+sum of its nodes' ``x_s``, its node count and its descriptor (`FrameStats`, `TemporalEncoder.from_frame_stats`). So
+those are computed once for every frame of every training track, and each stage-2 step gathers its sequences' rows
+instead of re-running the encoder.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
-from torch_geometric.utils import scatter
 
 from ..data.tracks import ObjectTrack
-from ..sequence import collate, make_sequence, total_frames
+from ..nn.temporal.stats import FrameStats, frame_stats
+from ..sequence import collate, make_sequence
 
 
 @dataclass
@@ -39,6 +39,10 @@ class FrameFeatureCache:
     def to(self, device: torch.device | str) -> FrameFeatureCache:
         return FrameFeatureCache(self.sums.to(device), self.counts.to(device), self.descriptors.to(device))
 
+    def stats(self, rows: Tensor) -> FrameStats:
+        """The `FrameStats` of some frames (``rows``: their indices, e.g. a batch's ``frame_key``)."""
+        return FrameStats(self.sums[rows], self.counts[rows], self.descriptors[rows])
+
     @classmethod
     @torch.no_grad()
     def build(
@@ -53,12 +57,9 @@ class FrameFeatureCache:
             part = graphs[start : start + batch_size]
             batch = collate([make_sequence([g], obj=0, video=0) for g in part]).to(device)
             out = frame_model(batch)
-            frames = total_frames(batch)
-            if out.nodes is None:
-                sums.append(out.descriptors.new_zeros(frames, 0))
-            else:
-                sums.append(scatter(out.nodes.x_s, batch.frame, dim=0, dim_size=frames, reduce="sum"))
-            counts.append(torch.bincount(batch.frame, minlength=frames))
+            stats = frame_stats(batch, out.nodes, out.descriptors)
+            sums.append(stats.sums if stats.sums is not None else out.descriptors.new_zeros(len(stats), 0))
+            counts.append(stats.counts)
             descriptors.append(out.descriptors)
         if not graphs:
             raise ValueError("FrameFeatureCache.build got no frame")

@@ -249,11 +249,8 @@ class SequenceModule(_EvalMixin, L.LightningModule):
 
     def cached_forward(self, batch) -> torch.Tensor:
         """`forward` from the frame cache: the rows of the batch's frames (``batch.frame_key``)."""
-        cache, key = self.frame_cache, batch.frame_key
-        sequence = frame_to_sequence(batch)
-        return self.temporal.from_frame_sums(
-            cache.sums[key], cache.counts[key], cache.descriptors[key], sequence, batch.num_graphs
-        )
+        stats = self.frame_cache.stats(batch.frame_key)
+        return self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         hp = self.hparams

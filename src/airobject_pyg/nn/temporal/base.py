@@ -1,4 +1,7 @@
-"""What every temporal encoder shares: the interface and the input checks."""
+"""What every temporal encoder shares: the interface and the input checks.
+
+Encoders that pool per frame first (the TCN, SLP, the 3D baseline, SeqNet over frame descriptors, the untrained
+floor) state their pooling once, on `airobject_pyg.nn.temporal.pooled.PooledEncoder`."""
 
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ from torch import Tensor, nn
 from torch_geometric.data import Batch
 
 from airobject_pyg.nn.node_features import NodeFeatures
+from airobject_pyg.nn.temporal.stats import FrameStats
 from airobject_pyg.sequence import total_frames
 
 
@@ -53,11 +57,23 @@ class TemporalEncoder(nn.Module):
     Attributes:
         uses_frame_descriptors: True when ``forward`` needs ``frame_descriptors`` ``[F, D_o]``, the unit
             descriptors of a frozen stage-1 `FrameHead`, which the caller computes and passes in.
+        uses_node_features: False for encoders that never read ``feats`` (it may then be None).
+        uses_keypoints: True for encoders that read the keypoint descriptors ``batch.x`` ``[N, D_o]`` (the floor).
+        supports_frame_sums: Whether `from_frame_stats` gives this encoder's output (stage 2 from cached per-frame
+            outputs).
+        streams: Whether an object's descriptor can be kept as a state that each new frame updates in constant
+            time (`PooledEncoder.init_state`, ``update``, ``readout``); the others need the frames themselves (a
+            tracker keeps a window of them).
         out_dim: Length of the output descriptor.
-        d_o: Width of the node features the encoder takes.
+        d_o: Width of what the encoder reads per node (``x_s``; the keypoint descriptors for the floor) or per frame
+            (the frame descriptors, for encoders that read only those).
     """
 
     uses_frame_descriptors: ClassVar[bool] = False
+    uses_node_features: ClassVar[bool] = True
+    uses_keypoints: ClassVar[bool] = False
+    supports_frame_sums: ClassVar[bool] = False
+    streams: ClassVar[bool] = False
 
     def __init__(self, d_o: int, out_dim: int) -> None:
         super().__init__()
@@ -86,34 +102,39 @@ class TemporalEncoder(nn.Module):
         """
         raise NotImplementedError(f"{type(self).__name__} does not implement forward")
 
-    def check_inputs(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None) -> None:
-        """Validate the common arguments of ``forward`` (shapes named in the error)."""
+    def check_inputs(self, feats: NodeFeatures | None, batch: Batch, frame_descriptors: Tensor | None) -> None:
+        """Validate the arguments of ``forward`` that this encoder reads (shapes named in the error)."""
         owner = type(self).__name__
         check_batch(batch, owner)
-        check_node_tensor(feats.x_s, "feats.x_s", batch, self.d_o, owner)
-        check_node_tensor(feats.x_l, "feats.x_l", batch, self.d_o, owner)
+        if self.uses_node_features:
+            check_node_tensor(feats.x_s, "feats.x_s", batch, self.d_o, owner)
+            check_node_tensor(feats.x_l, "feats.x_l", batch, self.d_o, owner)
+        if self.uses_keypoints:
+            check_node_tensor(batch.x, "batch.x", batch, self.d_o, owner)
         if self.uses_frame_descriptors:
             check_frame_tensor(frame_descriptors, "frame_descriptors", batch, self.d_o, owner)
 
-    supports_frame_sums: ClassVar[bool] = False
-    """Whether `from_frame_sums` gives this encoder's output (encoders that pool per frame before anything else)."""
-
-    def from_frame_sums(
-        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
-    ) -> Tensor:
-        """The encoder's output from per-frame sums of ``x_s`` (stage 2 from cached stage-1 features).
+    def from_frame_stats(self, stats: FrameStats, sequence: Tensor, num_sequences: int) -> Tensor:
+        """The encoder's output from per-frame statistics (stage 2 from cached stage-1 features), for encoders with
+        ``supports_frame_sums``.
 
         Args:
-            sums: ``[F, D_o]`` sum of each frame's node features ``x_s``.
-            counts: ``[F]`` each frame's node count.
-            frame_descriptors: ``[F, D]`` each frame's 2D descriptor.
-            sequence: ``[F]`` the sequence of each frame, ``0..num_sequences-1``.
+            stats: One row per frame (`FrameStats`).
+            sequence: ``[F]`` the sequence of each frame, ``0..num_sequences-1``, sorted (frames grouped sequence by
+                sequence, as `airobject_pyg.sequence.collate` orders them).
             num_sequences: B.
 
         Returns:
             ``[B, out_dim]``, equal to ``forward`` on the same frames' nodes.
         """
-        raise NotImplementedError(f"{type(self).__name__} cannot be computed from per-frame sums")
+        raise NotImplementedError(f"{type(self).__name__} cannot be computed from per-frame statistics")
+
+    def from_frame_sums(
+        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor | None, sequence: Tensor, num_sequences: int
+    ) -> Tensor:
+        """`from_frame_stats` with the statistics as tensors: ``sums [F, D_o]`` of each frame's ``x_s``,
+        ``counts [F]`` its node count, ``frame_descriptors [F, D]`` its 2D descriptor."""
+        return self.from_frame_stats(FrameStats(sums, counts, frame_descriptors), sequence, num_sequences)
 
     def init_from_head(self, head: nn.Module) -> bool:
         """Start from a trained 2D head where the encoder pools with a TCN (``self.tcn``: the attention TCN, the

@@ -8,15 +8,15 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torch_geometric.data import Batch
-from torch_geometric.utils import scatter
 
 from airobject_pyg.nn.baselines import SeqNet
 from airobject_pyg.nn.node_features import NodeFeatures
-from airobject_pyg.nn.temporal.base import TemporalEncoder, num_sequences
-from airobject_pyg.sequence import frame_to_sequence, total_frames
+from airobject_pyg.nn.temporal.base import TemporalEncoder
+from airobject_pyg.nn.temporal.pooled import PooledEncoder
+from airobject_pyg.nn.temporal.stats import FrameStats
 
 
-class SLP(TemporalEncoder):
+class SLP(PooledEncoder):
     """Single-layer perceptron ablation (paper Table 5): per-frame sum, one shared Linear+ReLU, mean over frames.
 
     Each frame is pooled the way the 2D head pools it (sum of its nodes' ``x_s``), mapped by one Linear+ReLU shared
@@ -31,33 +31,26 @@ class SLP(TemporalEncoder):
         - output: ``[B, D_o]``, unit rows (a zero row if the ReLU kills every unit of every frame).
     """
 
-    supports_frame_sums = True
-
     def __init__(self, d_o: int = 2048) -> None:
         super().__init__(d_o, d_o)
         self.lin = nn.Linear(d_o, d_o)
 
-    def from_frame_sums(
-        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
-    ) -> Tensor:
-        hidden = torch.relu(self.lin(sums))
-        return F.normalize(scatter(hidden, sequence, dim=0, dim_size=num_sequences, reduce="mean"), dim=1)
+    def frame_terms(self, stats: FrameStats) -> tuple[Tensor, Tensor]:
+        """``relu(lin(sum of the frame's x_s))``, weight 1 per frame."""
+        hidden = torch.relu(self.lin(stats.sums))
+        return hidden, torch.ones_like(stats.counts, dtype=hidden.dtype)
 
-    def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Per frame the 2D head's form (sum of ``x_s``, Linear+ReLU), then the mean, L2 (`TemporalEncoder.forward`)."""
-        self.check_inputs(feats, batch, frame_descriptors)
-        per_frame = scatter(feats.x_s, batch.frame, dim=0, dim_size=total_frames(batch), reduce="sum")
-        hidden = torch.relu(self.lin(per_frame))
-        pooled = scatter(hidden, frame_to_sequence(batch), dim=0, dim_size=num_sequences(batch), reduce="mean")
-        return F.normalize(pooled, dim=1)
+    def read(self, mean: Tensor) -> Tensor:
+        return F.normalize(mean, dim=1)
 
 
-class MeanOfFrames(TemporalEncoder):
+class MeanOfFrames(PooledEncoder):
     """The 3D baseline: mean of a sequence's 2D-baseline descriptors, re-normalised.
 
     The authors averaged the unit frame descriptors and left the mean as it was; we L2-normalise it, because the
     evaluation's cosine is a plain dot product of unit vectors and its thresholds assume values in [-1, 1]. The
-    paper's 3D-baseline numbers were therefore computed on slightly different scores. No learnable parameters.
+    paper's 3D-baseline numbers were therefore computed on slightly different scores. No learnable parameters; the
+    node features are not read.
 
     Args:
         d_o: Width ``D_o`` of the frame descriptors (checked, and the output width).
@@ -68,21 +61,16 @@ class MeanOfFrames(TemporalEncoder):
     """
 
     uses_frame_descriptors: ClassVar[bool] = True
-    supports_frame_sums = True
+    uses_node_features: ClassVar[bool] = False
 
     def __init__(self, d_o: int = 2048) -> None:
         super().__init__(d_o, d_o)
 
-    def from_frame_sums(
-        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
-    ) -> Tensor:
-        mean = scatter(frame_descriptors, sequence, dim=0, dim_size=num_sequences, reduce="mean")
-        return F.normalize(mean, dim=1)
+    def frame_terms(self, stats: FrameStats) -> tuple[Tensor, Tensor]:
+        """The frame descriptor, weight 1 per frame."""
+        return stats.descriptors, torch.ones_like(stats.counts, dtype=stats.descriptors.dtype)
 
-    def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """Average the frame descriptors of every sequence (`TemporalEncoder.forward`)."""
-        self.check_inputs(feats, batch, frame_descriptors)
-        mean = scatter(frame_descriptors, frame_to_sequence(batch), dim=0, dim_size=num_sequences(batch), reduce="mean")
+    def read(self, mean: Tensor) -> Tensor:
         return F.normalize(mean, dim=1)
 
 

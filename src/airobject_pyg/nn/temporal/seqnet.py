@@ -5,18 +5,22 @@ from __future__ import annotations
 from typing import ClassVar
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
-from torch_geometric.data import Batch
 
 from airobject_pyg.nn.baselines import SeqNet
-from airobject_pyg.nn.node_features import NodeFeatures
-from airobject_pyg.nn.temporal.base import TemporalEncoder, check_batch, check_frame_tensor
+from airobject_pyg.nn.temporal.pooled import PooledEncoder
+from airobject_pyg.nn.temporal.stats import FrameStats
 
 
-class FrameSeqNet(TemporalEncoder):
+class FrameSeqNet(PooledEncoder):
     """SeqNet (Garg & Milford 2021) over each sequence's NetVLAD frame descriptors (the paper's SeqNet baseline).
 
     NetVLAD has no node features: ``feats`` is not read, the frame descriptors ``[F, num_clusters * d_p]`` are.
+    With ``kernel=1`` (the paper's) SeqNet is the mean over frames of ``W d_t + b``, L2; a Linear map commutes with
+    the mean, so it pools: the state is the running sum of the frame descriptors, read out as
+    ``normalize(W mean + b)`` (`PooledEncoder`). A longer temporal filter reads windows of ``kernel`` consecutive
+    frames (`SeqNet`): it does not stream (``streams`` is false), batch and cached stage 2 still agree.
 
     Args:
         d_p: Keypoint descriptor width of the NetVLAD backbone.
@@ -26,19 +30,27 @@ class FrameSeqNet(TemporalEncoder):
     """
 
     uses_frame_descriptors: ClassVar[bool] = True
-    supports_frame_sums = True
+    uses_node_features: ClassVar[bool] = False
 
     def __init__(self, d_p: int, num_clusters: int = 32, out_dim: int = 4096, kernel: int = 1):
         super().__init__(d_p * num_clusters, out_dim)
         self.seqnet = SeqNet(self.d_o, out_dim, kernel=kernel)
 
-    def from_frame_sums(
-        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
-    ) -> Tensor:
-        # SeqNet reads the frame descriptors only; ``sequence`` is sorted (frames grouped sequence by sequence).
-        return self.seqnet(frame_descriptors, torch.bincount(sequence, minlength=num_sequences))
+    @property
+    def streams(self) -> bool:
+        return self.seqnet.kernel == 1
 
-    def forward(self, feats: NodeFeatures | None, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        check_batch(batch, type(self).__name__)
-        check_frame_tensor(frame_descriptors, "frame_descriptors", batch, self.d_o, type(self).__name__)
-        return self.seqnet(frame_descriptors, torch.as_tensor(batch.num_frames, device=frame_descriptors.device))
+    def frame_terms(self, stats: FrameStats) -> tuple[Tensor, Tensor]:
+        """The frame descriptor, weight 1 per frame (``kernel=1`` only)."""
+        self._check_streams()
+        return stats.descriptors, torch.ones_like(stats.counts, dtype=stats.descriptors.dtype)
+
+    def read(self, mean: Tensor) -> Tensor:
+        """``normalize(W mean + b)``, SeqNet's kernel-1 convolution of the mean frame descriptor."""
+        conv = self.seqnet.conv
+        return F.normalize(F.linear(mean, conv.weight[:, :, 0], conv.bias), dim=1)
+
+    def from_frame_stats(self, stats: FrameStats, sequence: Tensor, num_sequences: int) -> Tensor:
+        if self.streams:
+            return super().from_frame_stats(stats, sequence, num_sequences)
+        return self.seqnet(stats.descriptors, torch.bincount(sequence, minlength=num_sequences))

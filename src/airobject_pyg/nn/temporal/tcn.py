@@ -10,16 +10,18 @@ from torch_geometric.utils import scatter
 
 from airobject_pyg.nn.node_features import NodeFeatures
 from airobject_pyg.nn.temporal.base import TemporalEncoder, num_sequences
-from airobject_pyg.sequence import frame_to_sequence, total_frames
+from airobject_pyg.nn.temporal.pooled import PooledEncoder
+from airobject_pyg.nn.temporal.stats import FrameStats
 
 
-class TCN(TemporalEncoder):
+class TCN(PooledEncoder):
     """The AirObject temporal encoder: kernel-1 Conv1d over the ``N_s`` nodes of a sequence, mean, L2.
 
     A kernel-1 convolution is the same affine map ``W x + b`` at every node, so the mean over nodes commutes with
     it: ``mean_i(W x_i + b) == W mean_i(x_i) + b``. The module therefore averages ``x_s`` over each sequence's
     nodes first and applies the map once per sequence (docs/METHOD.md 1.6), the same function at a fraction of the
-    cost. Nodes of every frame count, so frames with more keypoints weigh more. The weights are kept as an
+    cost; an object's state (`PooledEncoder`) is the sum of its frames' ``x_s`` sums and its node count. Nodes of
+    every frame count, so frames with more keypoints weigh more. The weights are kept as an
     ``nn.Conv1d(d_o, d_o, 1)`` (``conv.weight [D_o, D_o, 1]``, ``conv.bias [D_o]``), so a state dict of the
     authors' per-node convolution loads unchanged.
 
@@ -43,31 +45,30 @@ class TCN(TemporalEncoder):
         - output: ``[B, D_o]``, unit rows.
     """
 
-    supports_frame_sums = True
-
     def __init__(self, d_o: int = 2048, normalize_frames: bool = False) -> None:
         super().__init__(d_o, d_o)
         self.normalize_frames = bool(normalize_frames)
         self.conv = nn.Conv1d(d_o, d_o, kernel_size=1)
         self.reset_parameters()
 
+    def _map(self, x: Tensor) -> Tensor:
+        return F.linear(x, self.conv.weight[:, :, 0], self.conv.bias)
+
     def frame_units(self, sums: Tensor) -> Tensor:
         """``normalize_frames``' per-frame terms: ``[F, D_o]`` frame sums of ``x_s`` -> unit rows of ``W s + b``."""
-        return F.normalize(F.linear(sums, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
+        return F.normalize(self._map(sums), dim=1)
 
-    def _mean_of_frames(self, sums: Tensor, sequence: Tensor, num_sequences: int) -> Tensor:
-        units = self.frame_units(sums)
-        return F.normalize(scatter(units, sequence, dim=0, dim_size=num_sequences, reduce="mean"), dim=1)
-
-    def from_frame_sums(
-        self, sums: Tensor, counts: Tensor, frame_descriptors: Tensor, sequence: Tensor, num_sequences: int
-    ) -> Tensor:
+    def frame_terms(self, stats: FrameStats) -> tuple[Tensor, Tensor]:
+        """The frame's sum of ``x_s`` weighted by its node count (the mean over all nodes), or with
+        ``normalize_frames`` its unit term `frame_units` (weight 1: the mean over frames)."""
         if self.normalize_frames:
-            return self._mean_of_frames(sums, sequence, num_sequences)
-        total = scatter(sums, sequence, dim=0, dim_size=num_sequences, reduce="sum")
-        nodes = scatter(counts.to(sums.dtype), sequence, dim=0, dim_size=num_sequences, reduce="sum")
-        mean = total / nodes.clamp(min=1)[:, None]
-        return F.normalize(F.linear(mean, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
+            units = self.frame_units(stats.sums)
+            return units, torch.ones_like(stats.counts, dtype=units.dtype)
+        return stats.sums, stats.counts
+
+    def read(self, mean: Tensor) -> Tensor:
+        """``normalize(W mean + b)`` (the mean over nodes), or with ``normalize_frames`` ``normalize(mean)``."""
+        return F.normalize(mean if self.normalize_frames else self._map(mean), dim=1)
 
     def reset_parameters(self) -> None:
         """Default (Kaiming-uniform) weights, zero bias."""
@@ -95,18 +96,11 @@ class TCN(TemporalEncoder):
         return True
 
     def pool(self, x: Tensor, index: Tensor, dim_size: int) -> Tensor:
-        """Mean of the rows of ``x`` per group of ``index``, the kernel-1 conv, L2: ``[M, D_o] -> [dim_size, D_o]``."""
-        mean = scatter(x, index, dim=0, dim_size=dim_size, reduce="mean")
-        return F.normalize(F.linear(mean, self.conv.weight[:, :, 0], self.conv.bias), dim=1)
-
-    def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
-        """The mean of each sequence's ``x_s``, one Linear, L2 (`TemporalEncoder.forward`); with
-        ``normalize_frames`` per frame first."""
-        self.check_inputs(feats, batch, frame_descriptors)
+        """The node-weighted TCN of rows ``x`` grouped by ``index`` (the encoders that transform the nodes first:
+        attention, temporal GAT, unique features): mean, the kernel-1 conv, L2, ``[M, D_o] -> [dim_size, D_o]``."""
         if self.normalize_frames:
-            sums = scatter(feats.x_s, batch.frame, dim=0, dim_size=total_frames(batch), reduce="sum")
-            return self._mean_of_frames(sums, frame_to_sequence(batch), num_sequences(batch))
-        return self.pool(feats.x_s, batch.batch, num_sequences(batch))
+            raise ValueError("TCN.pool pools nodes, which the frame-normalised TCN (normalize_frames) does not")
+        return self.read(scatter(x, index, dim=0, dim_size=dim_size, reduce="mean"))
 
 
 class UniqueFeaturesTCN(TemporalEncoder):
