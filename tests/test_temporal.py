@@ -463,20 +463,32 @@ def test_batch_cached_and_streaming_descriptors_are_equal(name):
     torch.testing.assert_close(batched.norm(dim=1), torch.ones(len(SIZES), dtype=batched.dtype))
 
 
+def frame_of_objects(frames: list[FrameSample]) -> FrameStats:
+    """One frame's statistics of several objects from one batch of their graphs, as a tracker observes a frame."""
+    batch = collate([make_sequence([f.graph], obj=k, video=0) for k, f in enumerate(frames)])
+    feats = NodeFeatures(torch.cat([f.x_s for f in frames]), torch.cat([f.x_l for f in frames]))
+    return frame_stats(batch, feats, torch.stack([f.desc for f in frames]), keypoints=True)
+
+
 @pytest.mark.parametrize("name", POOLED)
-def test_one_update_moves_many_objects_at_once(name):
-    """A frame with several objects: their states in one ``[K, S + 1]`` tensor, one update, one readout."""
+def test_the_objects_of_a_frame_update_together_or_one_by_one(name):
+    """A frame with several objects: one pass over their graphs; their states in one ``[K, S + 1]`` tensor, updated
+    at once or each from its own row."""
     encoder = pooled(name)
     samples = make_samples([[3, 2], [1, 4], [2, 2]], seed=17)
     with torch.no_grad():
         expected = run(encoder, samples)
-        state = encoder.init_state(len(samples), dtype=expected.dtype)
+        together = encoder.init_state(len(samples), dtype=expected.dtype)
+        alone = [encoder.init_state(1, dtype=expected.dtype) for _ in samples]
         for t in range(2):
-            frame_rows = FrameStats.cat([one_frame_stats(seq[t]) for seq in samples])
-            state = encoder.update(state, frame_rows)
-        torch.testing.assert_close(encoder.readout(state), expected, atol=1e-6, rtol=0)
+            frame = frame_of_objects([seq[t] for seq in samples])
+            together = encoder.update(together, frame)
+            alone = [encoder.update(state, frame[k]) for k, state in enumerate(alone)]
+        torch.testing.assert_close(encoder.readout(together), expected, atol=1e-6, rtol=0)
+        torch.testing.assert_close(encoder.readout(torch.cat(alone)), expected, atol=1e-6, rtol=0)
         with pytest.raises(ValueError, match=r"state must be \[K=3, S \+ 1="):
-            encoder.update(state[:1], frame_rows)
+            encoder.update(together[:1], frame)
+    assert len(frame[-1]) == 1 and torch.equal(frame[-1].counts, frame[2].counts)
 
 
 def test_a_seqnet_with_a_longer_filter_caches_but_does_not_stream():

@@ -42,6 +42,16 @@ class FrameStats:
     def __len__(self) -> int:
         return int(self.counts.numel())
 
+    def __getitem__(self, rows: int | slice | Tensor) -> FrameStats:
+        """Some of the rows, e.g. one object's of a frame's statistics (an int gives a 1-row `FrameStats`)."""
+        if isinstance(rows, int):
+            rows = slice(rows, rows + 1 or None)
+
+        def pick(value: Tensor | None) -> Tensor | None:
+            return None if value is None else value[rows]
+
+        return FrameStats(pick(self.sums), self.counts[rows], pick(self.descriptors), pick(self.keypoints))
+
     @classmethod
     def cat(cls, parts: Sequence[FrameStats]) -> FrameStats:
         """The rows of ``parts``, in order (a field is None when it is None in any part)."""
