@@ -9,11 +9,12 @@ import pytest
 import torch
 from conftest import CONF_DIR, SMALL_MODEL, SMALL_SEMANTIC, compose_config, shared_data
 from hydra.utils import instantiate
+from lightning.pytorch.utilities import rank_zero_only
 
 from airobject_pyg import evaluate, train
 from airobject_pyg.lightning.modules import FrameModule, SequenceModule
 from airobject_pyg.pipeline import evaluate as evaluate_module
-from airobject_pyg.pipeline import make_datamodule, resolved
+from airobject_pyg.pipeline import evaluate_and_write, make_datamodule, resolved
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 NETVLAD_SMALL = ["model.frame_model.netvlad.num_clusters=4"]
@@ -117,6 +118,34 @@ def test_stage2_freezes_stage1_parameters_and_batchnorm(tmp_path, tiny_home):
     for k, v in before.items():
         assert torch.equal(v, after[k]), f"stage-1 tensor {k} changed in stage 2"
     assert any(not torch.equal(v, stage2.temporal.state_dict()[k]) for k, v in temporal_before.items())
+
+
+def test_validation_metrics_are_registered_once_and_reset_every_epoch(tmp_path, tiny_home):
+    cfg = compose_config("train", tiny("ablation_tcn"), tmp_path, tiny_home)
+    dm = _datamodule(cfg)
+    module = instantiate(cfg.stage2.module, frame_model=resolved(cfg.model.frame_model))
+    assert list(module.val_metrics) == list(module.describer.names)
+    assert all(metric in set(module.modules()) for metric in module.val_metrics.values())  # they move with .to()
+    trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, accelerator="cpu")
+    first, second = (trainer.validate(module, datamodule=dm, verbose=False)[0] for _ in range(2))
+    assert first == second and all(metric.update_count == 0 for metric in module.val_metrics.values())
+    expected = module.describer.for_inference().run(dm.val_dataloader())
+    assert set(first) == {"val/pr_auc"} | {f"val/{name}/pr_auc" for name in expected if name != cfg.model.name}
+    assert "baseline_crop_embedding" not in expected  # no crop embeddings in these features: nothing logged
+    for name, descriptors in expected.items():
+        key = "val/pr_auc" if name == cfg.model.name else f"val/{name}/pr_auc"
+        assert first[key] == pytest.approx(descriptors.score(cfg.stage2.module.negatives)["pr_auc"], abs=1e-6)
+
+
+def test_only_process_zero_writes_the_results(tmp_path, tiny_home, monkeypatch):
+    cfg = compose_config("train", tiny("baseline_2d"), tmp_path, tiny_home)
+    dm, module = _datamodule(cfg), _stage1(cfg)
+    monkeypatch.setattr(rank_zero_only, "rank", 1)
+    assert evaluate_and_write(cfg, dm, module, tmp_path / "rank1")
+    assert not (tmp_path / "rank1").exists()
+    monkeypatch.setattr(rank_zero_only, "rank", 0)
+    evaluate_and_write(cfg, dm, module, tmp_path / "rank0")
+    assert {p.name for p in (tmp_path / "rank0").iterdir()} == {"results.json", "pr_curve.png"}
 
 
 def test_checkpoint_round_trip_gives_the_same_numbers(tmp_path, tiny_home):
@@ -270,13 +299,13 @@ def test_pretraining_settings_without_data_are_a_clear_error(tmp_path, tiny_home
 
 def test_stage0_validates_from_the_main_datas_cache(tmp_path, tiny_home, monkeypatch):
     # Stage 0's val split is the main data's: one extraction serves stages 0, 1 and 2.
-    from airobject_pyg import pipeline
+    from airobject_pyg.pipeline import stages
 
     shared_data()
     cfg = compose_config("train", tiny("pretrain"), tmp_path, tiny_home)
     seen = {}
-    monkeypatch.setattr(pipeline, "fit_stage", lambda cfg, stage, module, dm, *a, **k: seen.update(dm=dm))
-    pipeline.fit_stage0(cfg, tmp_path)
+    monkeypatch.setattr(stages, "fit_stage", lambda cfg, stage, module, dm, *a, **k: seen.update(dm=dm))
+    stages.fit_stage0(cfg, tmp_path)
     dm = seen["dm"]
     assert dm.cache("val").dataset_name.startswith(f"{cfg.data.name}-")
     assert dm.cache("val").directory == make_datamodule(cfg).cache("val").directory

@@ -15,6 +15,7 @@ from airobject_pyg.data.tracks import (
     sequence_samples,
     windows,
 )
+from airobject_pyg.features import ObjectPoints
 from airobject_pyg.graphs import ObjectGraphBuilder
 
 
@@ -35,7 +36,7 @@ def test_windows_bad_arguments(kwargs):
 
 def _points(n, rng, d=8):
     kp = rng.uniform(10, 50, (n, 2)).astype(np.float32)
-    return SimpleNamespace(keypoints=kp, descriptors=rng.normal(size=(n, d)).astype(np.float32), box=(10, 10, 50, 50))
+    return ObjectPoints(kp, rng.normal(size=(n, d)).astype(np.float32), (10, 10, 50, 50))
 
 
 def test_build_tracks_skips_and_counts():

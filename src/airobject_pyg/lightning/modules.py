@@ -28,31 +28,33 @@ def negative_groups(train_negatives: str, video: torch.Tensor) -> torch.Tensor |
 
 
 class _EvalMixin:
-    """Validation: each method's descriptors of the val items go into a `ProtocolMetric` (states gathered over
-    processes), whose PR-AUC is logged at epoch end: the same number on 1 process and on N."""
+    """Validation: each method's descriptors of the val items go into that method's `ProtocolMetric` (states gathered
+    over processes), whose PR-AUC is logged at epoch end: the same number on 1 process and on N.
+
+    The metrics are registered once, in ``__init__`` (`register_val_metrics`: a ``ModuleDict`` keyed by the
+    describer's method names), so they move with the module to its device; each is reset after its epoch's number is
+    logged. A method that got no items (a crop floor when the features carry no crop embeddings) logs nothing.
+    """
 
     describer: Describer
     negatives: str
     main_method: str
+    val_metrics: torch.nn.ModuleDict
 
-    def on_validation_epoch_start(self) -> None:
-        self._val_metrics: dict[str, ProtocolMetric] = {}
-        # The fused inference copy of the frame model (the same function in eval mode, about 2x faster), built from
-        # the weights of this epoch.
-        self._val_describer = self.describer.for_inference()
+    def register_val_metrics(self) -> None:
+        """One `ProtocolMetric` per method the describer reports (`Describer.names`), as ``self.val_metrics``."""
+        self.val_metrics = torch.nn.ModuleDict({name: ProtocolMetric(self.negatives) for name in self.describer.names})
 
     def validation_step(self, batch, batch_idx: int) -> None:
-        for name, d in self._val_describer(batch).items():
-            if name not in self._val_metrics:
-                self._val_metrics[name] = ProtocolMetric(self.negatives).to(d.desc.device)
-            self._val_metrics[name].update(d.desc, d.obj, d.video, d.side)
+        for name, d in self.describer(batch).items():
+            self.val_metrics[name].update(d.desc, d.obj, d.video, d.side)
 
     def on_validation_epoch_end(self) -> None:
-        for name, metric in self._val_metrics.items():
-            summary = metric.compute()
-            key = "val/pr_auc" if name == self.main_method else f"val/{name}/pr_auc"
-            self.log(key, summary["pr_auc"], prog_bar=name == self.main_method, batch_size=1)
-        self._val_metrics = {}
+        for name, metric in self.val_metrics.items():
+            if metric.update_count:
+                key = "val/pr_auc" if name == self.main_method else f"val/{name}/pr_auc"
+                self.log(key, metric.compute()["pr_auc"], prog_bar=name == self.main_method, batch_size=1)
+            metric.reset()
 
 
 class FrameModule(_EvalMixin, L.LightningModule):
@@ -103,12 +105,23 @@ class FrameModule(_EvalMixin, L.LightningModule):
         self.negatives = negatives
         self.main_method = name
         self.describer = Describer(self.frame_model, name, mean_name=mean_name)
+        self.register_val_metrics()
 
     def on_fit_start(self) -> None:
-        """Models with a data-dependent start (NetVLAD's centroids) take it from the training data, once."""
+        """Models with a data-dependent start (NetVLAD's centroids) take it from the training data, once.
+
+        It is computed on process 0 (from its share of the training batches) and broadcast: DDP has already made
+        the processes' parameters equal when this hook runs, so a start computed on every process from its own
+        share would make them train different models.
+        """
         initialise = getattr(self.frame_model, "initialise", None)
-        if initialise is not None:
+        if initialise is None:
+            return
+        if self.trainer.is_global_zero:
             initialise(batch.to(self.device) for batch in self.trainer.datamodule.train_dataloader())
+        # CPU copies: a pickled CUDA tensor would be unpickled onto process 0's device on every process.
+        state = {k: v.cpu() for k, v in self.frame_model.state_dict().items()}
+        self.frame_model.load_state_dict(self.trainer.strategy.broadcast(state, src=0), strict=True)
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         out = self.frame_model(batch)
@@ -190,6 +203,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         self.negatives = negatives
         self.main_method = name
         self.describer = Describer(self.frame_model, frame_name, self.temporal, name, mean_name=mean_name)
+        self.register_val_metrics()
 
     def load_frame_model(self, state_dict: dict[str, torch.Tensor]) -> None:
         """Take the stage-1 weights (strict: a checkpoint of another config fails here, with the keys)."""
@@ -230,11 +244,8 @@ class SequenceModule(_EvalMixin, L.LightningModule):
 
     def cached_forward(self, batch) -> torch.Tensor:
         """`forward` from the frame cache: the rows of the batch's frames (``batch.frame_key``)."""
-        cache, key = self.frame_cache, batch.frame_key
-        sequence = frame_to_sequence(batch)
-        return self.temporal.from_frame_sums(
-            cache.sums[key], cache.counts[key], cache.descriptors[key], sequence, batch.num_graphs
-        )
+        stats = self.frame_cache.stats(batch.frame_key)
+        return self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         hp = self.hparams
