@@ -6,6 +6,7 @@
 - `stages`: fitting stages 0, 1 and 2 (`fit_stage0`, `fit_stage1`, `fit_stage2`, through `fit_stage`);
 - `evaluation`: every method of a trained module on a split, and the results files (`evaluate`,
   `evaluate_and_write`);
+- `run`: a whole training run, as ``train`` does it (`train_and_evaluate`);
 - `checkpoints`: a trained checkpoint and the features and graph configs to evaluate it with (`load_checkpoint`);
 - `extraction`: a config's splits into the feature cache (`extract_splits`).
 """
@@ -15,6 +16,7 @@ from .checkpoints import load_checkpoint
 from .data import make_datamodule, make_features
 from .evaluation import evaluate, evaluate_and_write
 from .extraction import extract_splits
+from .run import train_and_evaluate
 from .stages import fit_stage, fit_stage0, fit_stage1, fit_stage2, frame_start_is_candidate
 from .trainer import make_trainer, seed_and_log
 
@@ -33,4 +35,5 @@ __all__ = [
     "make_trainer",
     "resolved",
     "seed_and_log",
+    "train_and_evaluate",
 ]
