@@ -152,7 +152,8 @@ def check_train_config(cfg: DictConfig) -> None:
 
     Epochs: stage 1 at least 1 (0 when it starts from pre-training, which then is its model), stage 2 and
     pre-training at least 1; sequence and batch sizes; the negatives' names; every checkpoint path
-    (``stage1.checkpoint``, ``stage1.resume``, ``stage2.resume``, ``pretrain.resume``) exists, reads, is of the stage
+    (``stage1.checkpoint``, ``stage1.resume``, ``stage2.resume``, ``pretrain.resume``,
+    ``pretrain.checkpoint``) exists, reads, is of the stage
     its key takes and of the configured feature width, and a resumed one holds the networks the config builds.
 
     Raises:
@@ -180,6 +181,7 @@ def check_train_config(cfg: DictConfig) -> None:
     _check_checkpoint(cfg, "stage1.checkpoint", FRAME, same_model=False)
     _check_checkpoint(cfg, "stage1.resume", FRAME, same_model=True)
     _check_checkpoint(cfg, "pretrain.resume", FRAME, same_model=True)
+    _check_checkpoint(cfg, "pretrain.checkpoint", FRAME, same_model=False)
     if cfg.stage2.get("resume") and not OmegaConf.select(cfg, "model.temporal"):
         raise ConfigError(f"stage2.resume={cfg.stage2.resume} is set, but model={cfg.model.get('name')} has no stage 2")
     _check_checkpoint(cfg, "stage2.resume", SEQUENCE, same_model=True)

@@ -85,7 +85,8 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     The frame model trains as in stage 1 (``stage1.module`` merged with ``pretrain.module``), on the pre-training
     data's frames (random views of real images: positives are the views of one region, negatives the other regions
     of the batch); its validation split is the main data's, so the epoch kept is chosen on the task's own
-    validation videos.
+    validation videos. With ``pretrain.checkpoint`` the stage is not trained: that checkpoint's frame model is the
+    start of stage 1 (stage 1 loads its weights strictly, so its networks must be the config's).
     """
     pre = cfg.get("pretrain")
     if not pre:
@@ -94,6 +95,9 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
         if OmegaConf.select(cfg, key):
             log.info("stage 0 skipped: stage 1 comes from %s=%s", key, OmegaConf.select(cfg, key))
             return None
+    if pre.get("checkpoint"):
+        log.info("stage 0 from %s", pre.checkpoint)
+        return FrameModule.load_from_checkpoint(pre.checkpoint, map_location="cpu")
     if not pre.get("data"):
         raise ValueError(
             f"pretrain has settings ({sorted(pre)}) but no data: choose one with pretrain=coco_davis or "

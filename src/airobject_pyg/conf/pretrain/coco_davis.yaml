@@ -5,6 +5,9 @@
 # (the epoch with the best PR-AUC on the main data's validation split).
 max_epochs: 4
 resume: null
+# A stage-0 checkpoint to start stage 1 from instead of pre-training here (e.g. <run>/checkpoints/stage0/<best>.ckpt
+# of a run whose frame model has the same networks: the graph ablation reuses the Delaunay run's stage 0).
+checkpoint: null
 # Overrides of stage1.module for this stage.
 module:
   train_negatives: cross_video
