@@ -310,3 +310,53 @@ def test_stage0_validates_from_the_main_datas_cache(tmp_path, tiny_home, monkeyp
     assert dm.cache("val").dataset_name.startswith(f"{cfg.data.name}-")
     assert dm.cache("val").directory == make_datamodule(cfg).cache("val").directory
     assert dm.cache("train").dataset_name.startswith(f"{cfg.pretrain.data.name}-")
+
+
+def save_module(module: L.LightningModule, path):
+    """A Lightning checkpoint of a module as it is (no training)."""
+    L.Trainer(logger=False).strategy.connect(module)
+    state = {"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams)}
+    torch.save({**state, "pytorch-lightning_version": L.__version__}, path)
+    return path
+
+
+def test_stage0_can_come_from_a_checkpoint(tmp_path, tiny_home):
+    from airobject_pyg.checks import CheckpointError, check_train_config
+    from airobject_pyg.pipeline import fit_stage0
+
+    overrides = ["experiment=pretrain", "data=synthetic_tiny", *SMALL_MODEL]
+    cfg = compose_config("train", overrides, tmp_path, tiny_home)
+    torch.manual_seed(3)
+    trained = save_module(_stage1(cfg), tmp_path / "stage0.ckpt")
+    cfg = compose_config("train", [*overrides, f"pretrain.checkpoint={trained}"], tmp_path, tiny_home)
+    check_train_config(cfg)
+    start = fit_stage0(cfg, tmp_path)  # no pre-training data is read: the checkpoint is stage 0's result
+    expected = torch.load(trained, weights_only=False)["state_dict"]
+    assert all(torch.equal(v, expected[f"frame_model.{k}"]) for k, v in start.frame_model.state_dict().items())
+    assert not (tmp_path / "checkpoints").exists()
+    mean = {"_target_": "airobject_pyg.nn.temporal.MeanOfFrames", "d_o": 64}
+    stage2 = SequenceModule(frame_model=resolved(cfg.model.frame_model), temporal=mean, name="3d")
+    s2 = save_module(stage2, tmp_path / "s2.ckpt")
+    wrong = compose_config("train", [*overrides, f"pretrain.checkpoint={s2}"], tmp_path, tiny_home)
+    with pytest.raises(CheckpointError, match="pretrain.checkpoint=.* takes a stage 1"):
+        check_train_config(wrong)
+
+
+def test_the_checkpoint_a_run_kept_for_a_stage(tmp_path):
+    from airobject_pyg.checks import CheckpointError
+    from airobject_pyg.pipeline import kept_checkpoint
+
+    folder = tmp_path / "checkpoints" / "stage1"
+    folder.mkdir(parents=True)
+    with pytest.raises(CheckpointError, match="holds no checkpoint"):
+        kept_checkpoint(tmp_path, "stage1")
+    for name in ("last.ckpt", "epoch001.ckpt", "epoch002.ckpt"):
+        (folder / name).touch()
+    assert kept_checkpoint(tmp_path, "stage1").name == "epoch002.ckpt"  # no validation: the last epoch
+    for name in ("epoch003-pr_auc0.5000.ckpt", "epoch001-pr_auc0.6250.ckpt"):  # a resumed run can leave two
+        (folder / name).touch()
+    assert kept_checkpoint(tmp_path, "stage1").name == "epoch001-pr_auc0.6250.ckpt"
+    (folder / "start-pr_auc0.6000.ckpt").touch()  # written only when the start is kept
+    assert kept_checkpoint(tmp_path, "stage1").name == "start-pr_auc0.6000.ckpt"
+    with pytest.raises(CheckpointError, match="has no stage2 checkpoints"):
+        kept_checkpoint(tmp_path, "stage2")

@@ -7,12 +7,13 @@
 - `evaluation`: every method of a trained module on a split, and the results files (`evaluate`,
   `evaluate_and_write`);
 - `run`: a whole training run, as ``train`` does it (`train_and_evaluate`);
-- `checkpoints`: a trained checkpoint and the features and graph configs to evaluate it with (`load_checkpoint`);
+- `checkpoints`: a trained checkpoint and the features and graph configs to evaluate it with (`load_checkpoint`),
+  and the one a finished run kept for a stage (`kept_checkpoint`);
 - `extraction`: a config's splits into the feature cache (`extract_splits`).
 """
 
 from ..config import resolved
-from .checkpoints import load_checkpoint
+from .checkpoints import kept_checkpoint, load_checkpoint
 from .data import make_datamodule, make_features
 from .evaluation import evaluate, evaluate_and_write
 from .extraction import extract_splits
@@ -29,6 +30,7 @@ __all__ = [
     "fit_stage1",
     "fit_stage2",
     "frame_start_is_candidate",
+    "kept_checkpoint",
     "load_checkpoint",
     "make_datamodule",
     "make_features",

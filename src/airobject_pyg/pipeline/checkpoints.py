@@ -1,14 +1,15 @@
 """A trained checkpoint and the inputs it was trained on (what ``evaluate``, the notebook and the tracking commands
-load)."""
+load), and the checkpoint a finished run kept for each of its stages (`kept_checkpoint`)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import lightning as L
 from omegaconf import DictConfig
 
-from ..checks import read_checkpoint
+from ..checks import CheckpointError, read_checkpoint
 from ..config import resolved
 from ..lightning.modules import FrameModule, SequenceModule
 
@@ -32,3 +33,32 @@ def load_checkpoint(cfg: DictConfig) -> tuple[L.LightningModule, dict, dict]:
             f"features={features.get('name')} gives dim {features.get('dim')}: use the checkpoint's features"
         )
     return module, features, graph
+
+
+_SCORE = re.compile(r"pr_auc(\d+(?:\.\d+)?)")
+
+
+def kept_checkpoint(run_dir: str | Path, stage: str) -> Path:
+    """The checkpoint of ``<run_dir>/checkpoints/<stage>/`` that the run went on with (`fit_stage`'s result).
+
+    `fit_stage` writes ``start-pr_auc<score>.ckpt`` only when it keeps the stage's start (no epoch beat it on
+    validation), so that file wins; otherwise the best epoch by validation PR-AUC (``epoch<N>-pr_auc<score>.ckpt``,
+    the highest score in the name where a resumed run left several); a stage without validation or with nothing to
+    train keeps ``epoch<N>.ckpt`` (the last) or ``last.ckpt``.
+
+    Raises:
+        CheckpointError: The folder is missing or holds none of these.
+    """
+    folder = Path(run_dir) / "checkpoints" / stage
+    if not folder.is_dir():
+        raise CheckpointError(f"{folder} does not exist: {run_dir} has no {stage} checkpoints")
+    starts = sorted(folder.glob("start-pr_auc*.ckpt"))
+    if starts:
+        return starts[-1]
+    scored = [(float(m.group(1)), p) for p in folder.glob("epoch*-pr_auc*.ckpt") if (m := _SCORE.search(p.stem))]
+    if scored:
+        return max(scored)[1]
+    unscored = sorted(folder.glob("epoch*.ckpt")) or sorted(folder.glob("last.ckpt"))
+    if unscored:
+        return unscored[-1]
+    raise CheckpointError(f"{folder} holds no checkpoint (start-*.ckpt, epoch*.ckpt or last.ckpt)")
