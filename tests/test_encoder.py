@@ -181,7 +181,7 @@ def test_bf16_autocast_outputs_float32_close_to_fp32():
     assert cos.min() > 0.999
 
 
-@pytest.mark.parametrize("conv", ["gat", "gatv2", "transformer"])
+@pytest.mark.parametrize("conv", ["gat", "gat_complete", "gatv2", "transformer"])
 def test_every_conv_config_composes_instantiates_and_runs(conv):
     cfg = compose_encoder(f"model/encoder/conv={conv}", "model.encoder.d_o=32", "model.encoder.hidden=16")
     model = instantiate(cfg.model.encoder)
