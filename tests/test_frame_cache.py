@@ -13,12 +13,12 @@ from airobject_pyg.lightning.frame_cache import FrameFeatureCache
 from airobject_pyg.lightning.modules import SequenceModule
 from airobject_pyg.nn.losses import matching_loss
 from airobject_pyg.nn.node_features import NodeFeatures
-from airobject_pyg.nn.temporal import SLP, TCN, FrameSeqNet, MeanOfFrames
+from airobject_pyg.nn.temporal import SLP, TCN, ConcatSLPSeqNet, FrameSeqNet, MeanOfFrames
 from airobject_pyg.pipeline import make_datamodule, resolved
 from airobject_pyg.sequence import collate, frame_to_sequence, make_sequence
 
 
-@pytest.mark.parametrize("temporal", ["tcn", "tcn_of_frames", "slp", "mean_of_frames", "seqnet"])
+@pytest.mark.parametrize("temporal", ["tcn", "tcn_of_frames", "slp", "mean_of_frames", "seqnet", "concat_slp_seqnet"])
 def test_cached_stage2_equals_uncached_stage2_on_real_batches(temporal, tmp_path, tiny_home):
     # seqnet: the SeqNet baseline's model, NetVLAD frames (no node features) and SeqNet over their descriptors.
     model = {
@@ -67,7 +67,11 @@ def tcn_of_frames(d_o: int) -> TCN:
     return TCN(d_o, normalize_frames=True)
 
 
-@pytest.mark.parametrize("encoder", [TCN, tcn_of_frames, SLP, MeanOfFrames, seqnet_over_frames])
+def slp_and_seqnet(d_o: int) -> ConcatSLPSeqNet:
+    return ConcatSLPSeqNet(d_o, seqnet_dim=10)
+
+
+@pytest.mark.parametrize("encoder", [TCN, tcn_of_frames, SLP, MeanOfFrames, seqnet_over_frames, slp_and_seqnet])
 def test_from_frame_sums_equals_forward_with_its_gradients(encoder):
     # Random, well-spread node features (an untrained encoder's are nearly parallel, which hides little).
     g = torch.Generator().manual_seed(0)

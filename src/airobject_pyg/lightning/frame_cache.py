@@ -2,10 +2,10 @@
 
 With the graph encoder frozen (and in eval mode: BatchNorm uses its running averages, attention stays inside each
 frame's graph), a frame's node features depend on that frame's keypoints only. The temporal encoders that pool per
-frame before anything else (`PooledEncoder`: `TCN`, `SLP`, `MeanOfFrames`, `FrameSeqNet`) need only, per frame, the
-sum of its nodes' ``x_s``, its node count and its descriptor (`FrameStats`, `TemporalEncoder.from_frame_stats`). So
-those are computed once for every frame of every training track, and each stage-2 step gathers its sequences' rows
-instead of re-running the encoder.
+frame before anything else (`PooledEncoder`: `TCN`, `SLP`, `MeanOfFrames`, `FrameSeqNet`; and `ConcatSLPSeqNet`,
+made of two of them) need only, per frame, the sum of its nodes' ``x_s``, its node count and its descriptor
+(`FrameStats`, `TemporalEncoder.from_frame_stats`). So those are computed once for every frame of every training
+track, and each stage-2 step gathers its sequences' rows instead of re-running the encoder.
 """
 
 from __future__ import annotations

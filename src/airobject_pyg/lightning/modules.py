@@ -168,7 +168,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         cached_features: Train from the frozen frame model's per-frame outputs, computed once for every training
             frame at the start of fitting (`FrameFeatureCache`; the same loss and gradients, without running the
             graph encoder at every step). Only for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline,
-            SeqNet).
+            SeqNet, the concatenation of SLP and SeqNet).
     """
 
     def __init__(
@@ -197,7 +197,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         if cached_features and not getattr(self.temporal, "supports_frame_sums", False):
             raise ValueError(
                 "cached_features needs a temporal encoder that pools per frame first (TCN, SLP, MeanOfFrames, "
-                f"FrameSeqNet); {type(self.temporal).__name__} does not"
+                f"FrameSeqNet, ConcatSLPSeqNet); {type(self.temporal).__name__} does not"
             )
         self.frame_cache: FrameFeatureCache | None = None
         self.negatives = negatives

@@ -79,7 +79,8 @@ class ConcatSLPSeqNet(TemporalEncoder):
 
     The SLP branch reads the node features; the SeqNet branch reads the sequence of frame descriptors of a frozen
     stage-1 `FrameHead` (``frame_descriptors``). Both are unit vectors, so after the final L2 each contributes
-    half of the cosine.
+    half of the cosine. Both branches read per-frame statistics only (the SLP a frame's sum of ``x_s``, SeqNet its
+    descriptor), so it trains from cached stage-1 outputs too (``supports_frame_sums``).
 
     Args:
         d_o: Node feature and frame descriptor width ``D_o``.
@@ -93,6 +94,7 @@ class ConcatSLPSeqNet(TemporalEncoder):
     """
 
     uses_frame_descriptors: ClassVar[bool] = True
+    supports_frame_sums: ClassVar[bool] = True
 
     def __init__(self, d_o: int = 2048, seqnet_dim: int = 4096, seq_kernel: int = 1) -> None:
         super().__init__(d_o, d_o + seqnet_dim)
@@ -105,4 +107,11 @@ class ConcatSLPSeqNet(TemporalEncoder):
         self.check_inputs(feats, batch, frame_descriptors)
         slp = self.slp(feats, batch)
         seq = self.seqnet(frame_descriptors, torch.as_tensor(batch.num_frames, device=frame_descriptors.device))
+        return F.normalize(torch.cat([slp, seq], dim=1), dim=1)
+
+    def from_frame_stats(self, stats: FrameStats, sequence: Tensor, num_sequences: int) -> Tensor:
+        """The SLP's pooled descriptor and SeqNet over the rows' frame descriptors, concatenated, L2
+        (`TemporalEncoder.from_frame_stats`)."""
+        slp = self.slp.from_frame_stats(stats, sequence, num_sequences)
+        seq = self.seqnet(stats.descriptors, torch.bincount(sequence, minlength=num_sequences))
         return F.normalize(torch.cat([slp, seq], dim=1), dim=1)
