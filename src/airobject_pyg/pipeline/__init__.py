@@ -4,8 +4,8 @@
 - `trainer`: a run's seed (`seed_and_log`) and the Trainer of one stage (`make_trainer`: callbacks, logger, the
   stage's checkpoint folder);
 - `stages`: fitting stages 0, 1 and 2 (`fit_stage0`, `fit_stage1`, `fit_stage2`, through `fit_stage`);
-- `evaluation`: every method of a trained module on a split, and the results files (`evaluate`,
-  `evaluate_and_write`);
+- `evaluation`: every method of a trained module on a split, with one or several negatives, and the results files
+  (`evaluate`, `evaluate_negatives`, `write_evaluation`, `evaluate_and_write`);
 - `run`: a whole training run, as ``train`` does it (`train_and_evaluate`);
 - `checkpoints`: a trained checkpoint and the features and graph configs to evaluate it with (`load_checkpoint`),
   and the one a finished run kept for a stage (`kept_checkpoint`);
@@ -15,7 +15,7 @@
 from ..config import resolved
 from .checkpoints import kept_checkpoint, load_checkpoint
 from .data import make_datamodule, make_features
-from .evaluation import evaluate, evaluate_and_write
+from .evaluation import evaluate, evaluate_and_write, evaluate_negatives, write_evaluation
 from .extraction import extract_splits
 from .run import train_and_evaluate
 from .stages import fit_stage, fit_stage0, fit_stage1, fit_stage2, frame_start_is_candidate
@@ -24,6 +24,7 @@ from .trainer import make_trainer, seed_and_log
 __all__ = [
     "evaluate",
     "evaluate_and_write",
+    "evaluate_negatives",
     "extract_splits",
     "fit_stage",
     "fit_stage0",
@@ -38,4 +39,5 @@ __all__ = [
     "resolved",
     "seed_and_log",
     "train_and_evaluate",
+    "write_evaluation",
 ]

@@ -4,6 +4,7 @@ run directory's ``results.json`` and ``pr_curve.png``."""
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 
 import lightning as L
@@ -18,25 +19,66 @@ from ..lightning.datamodule import VideoObjectDataModule
 log = logging.getLogger(__name__)
 
 
-def evaluate(
-    cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, split: str = "test"
-) -> dict:
-    """Every method of a trained module on a split, per evaluation sequence length (docs/METHOD.md 3)."""
+def evaluate_negatives(
+    cfg: DictConfig,
+    datamodule: VideoObjectDataModule,
+    module: L.LightningModule,
+    negatives: Sequence[str],
+    split: str = "test",
+) -> dict[str, dict]:
+    """Every method of a trained module on a split, per evaluation sequence length (``cfg.eval.seq_len``), scored
+    with each of ``negatives`` (docs/METHOD.md 3): one pass of the describer serves them all.
+
+    Returns:
+        Negatives -> method name (``<name>[s_l=<length>|half]`` when ``cfg.eval.seq_len`` is a list) -> summary.
+    """
     module.eval()
     describer = module.describer.for_inference()
     device = next(module.parameters()).device
     seq_lens = cfg.eval.seq_len if OmegaConf.is_list(cfg.eval.seq_len) else [cfg.eval.seq_len]
-    results: dict[str, dict] = {}
+    results: dict[str, dict[str, dict]] = {mode: {} for mode in negatives}
     for seq_len in seq_lens:
         loader = datamodule.eval_dataloader(split, seq_len)
         for name, descs in describer.run(loader, device).items():
             key = name if len(seq_lens) == 1 else f"{name}[s_l={seq_len if seq_len else 'half'}]"
-            results[key] = descs.score(cfg.eval.negatives)
-            log.info("%s: PR-AUC %.2f%%", key, 100 * results[key]["pr_auc"])
+            for mode in negatives:
+                results[mode][key] = descs.score(mode)
+                label = key if len(negatives) == 1 else f"{key} ({mode})"
+                log.info("%s: PR-AUC %.2f%%", label, 100 * results[mode][key]["pr_auc"])
     if cfg.eval.get("local_matching"):
-        results["local_matching"] = local_matching(datamodule.eval_dataloader(split, None), cfg.eval.negatives)
-        log.info("local_matching: PR-AUC %.2f%%", 100 * results["local_matching"]["pr_auc"])
+        loader = datamodule.eval_dataloader(split, None)
+        for mode in negatives:
+            results[mode]["local_matching"] = local_matching(loader, mode)
+            log.info("local_matching (%s): PR-AUC %.2f%%", mode, 100 * results[mode]["local_matching"]["pr_auc"])
     return results
+
+
+def evaluate(
+    cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, split: str = "test"
+) -> dict:
+    """Every method of a trained module on a split, per evaluation sequence length, with ``cfg.eval.negatives``
+    (`evaluate_negatives`)."""
+    return evaluate_negatives(cfg, datamodule, module, [cfg.eval.negatives], split)[cfg.eval.negatives]
+
+
+def write_evaluation(
+    cfg: DictConfig, results: dict, run_dir: Path, negatives: str, split: str = "test", meta: dict | None = None
+) -> Path:
+    """``results.json`` (its ``_meta``: the dataset, the split's role, the negatives, the sequence lengths, and
+    ``meta``) and ``pr_curve.png`` of one evaluation in ``run_dir``; returns the results file."""
+    run_meta = {
+        "dataset": cfg.data.name,
+        # A split's role, not its name: a "test" split that chose epochs (or settings) is labelled "val".
+        "split": (cfg.data.get("roles") or {}).get(split, split),
+        "negatives": negatives,
+        "seq_len": resolved(cfg.eval.seq_len),
+        **(meta or {}),
+    }
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = write_results(results, run_dir / "results.json", meta=run_meta)
+    plot_pr_curves(results, run_dir / "pr_curve.png", title=f"{cfg.data.name} ({negatives})")
+    log.info("wrote %s and %s", path, run_dir / "pr_curve.png")
+    return path
 
 
 def evaluate_and_write(
@@ -45,17 +87,6 @@ def evaluate_and_write(
     """Evaluate and write ``results.json`` and ``pr_curve.png`` into the run directory (process 0 only: under DDP
     every process evaluates, and gets the same numbers)."""
     results = evaluate(cfg, datamodule, module, split)
-    if rank_zero_only.rank != 0:
-        return results
-    meta = {
-        "dataset": cfg.data.name,
-        # A split's role, not its name: a "test" split that chose epochs (or settings) is labelled "val".
-        "split": (cfg.data.get("roles") or {}).get(split, split),
-        "negatives": cfg.eval.negatives,
-        "seq_len": resolved(cfg.eval.seq_len),
-    }
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_results(results, run_dir / "results.json", meta=meta)
-    plot_pr_curves(results, run_dir / "pr_curve.png", title=f"{cfg.data.name} ({cfg.eval.negatives})")
-    log.info("wrote %s and %s", run_dir / "results.json", run_dir / "pr_curve.png")
+    if rank_zero_only.rank == 0:
+        write_evaluation(cfg, results, run_dir, cfg.eval.negatives, split)
     return results
