@@ -368,7 +368,7 @@ def test_frame_descriptor_encoders_demand_them(name):
         encoder(feats, batch, desc[1:])
 
 
-CONFIGS = ["tcn", "attention_tcn", "slp", "gat", "concat_slp_seqnet", "unique_features", "mean_of_frames"]
+CONFIGS = ["tcn", "tcn_frames", "attention_tcn", "slp", "gat", "concat_slp_seqnet", "unique_features", "mean_of_frames"]
 
 
 @pytest.mark.parametrize("name", CONFIGS)
