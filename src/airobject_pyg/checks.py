@@ -197,6 +197,76 @@ def check_evaluate_config(cfg: DictConfig) -> None:
     _check_eval(cfg)
 
 
+# --- the ablation sweep ------------------------------------------------------------------------------------------
+
+FRAME_SOURCES = ("base", "shared", "stage0", "own")
+"""Where an ablation variant's frame model comes from (``conf/ablate.yaml``)."""
+
+
+def _strings(value: Any, key: str) -> None:
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise ConfigError(f"{key} must be a list of overrides (strings), got {value!r}")
+
+
+def check_ablate_config(cfg: DictConfig) -> None:
+    """Refuse an ablation sweep config that cannot run, before its first training run: the seeds, every variant's
+    frame source (exactly one ``base``), overrides and finished runs (one per seed, each present), the evaluations'
+    negatives and the sequence lengths. (Each run's composed config is checked again by ``train_and_evaluate``.)
+
+    Raises:
+        ConfigError: A value is missing, of the wrong type or out of range.
+    """
+    seeds = resolved(cfg.get("seeds"))
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
+    ):
+        raise ConfigError(f"seeds must be a non-empty list of integers, got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds must not repeat, got {seeds}")
+    _strings(resolved(cfg.get("recipe")), "recipe")
+    variants = resolved(cfg.get("variants")) or {}
+    if not isinstance(variants, dict) or not variants:
+        raise ConfigError("variants must name at least one variant")
+    bases = [name for name, v in variants.items() if isinstance(v, dict) and v.get("frame") == "base"]
+    if len(bases) != 1:
+        raise ConfigError(f"exactly one variant must have frame: base (the recipe's own run), got {bases}")
+    for name, variant in variants.items():
+        key = f"variants.{name}"
+        if not isinstance(variant, dict) or variant.get("frame") not in FRAME_SOURCES:
+            raise ConfigError(f"{key}.frame must be one of {FRAME_SOURCES}, got {variant!r}")
+        _strings(variant.get("overrides", []), f"{key}.overrides")
+        runs = variant.get("runs")
+        if runs is None:
+            continue
+        if not isinstance(runs, list) or len(runs) != len(seeds):
+            raise ConfigError(f"{key}.runs must list one run per seed ({len(seeds)}: {seeds}), got {runs!r}")
+        for run in runs:
+            path = Path(str(run))
+            if not path.is_dir() and not (variant["frame"] == "base" and path.is_file()):
+                raise ConfigError(
+                    f"{key}.runs: {run} is not a run folder"
+                    + (" or a stage-1 checkpoint" if variant["frame"] == "base" else "")
+                )
+    evaluations = resolved(cfg.get("evaluations")) or {}
+    if not isinstance(evaluations, dict) or not evaluations:
+        raise ConfigError("evaluations must name at least one evaluation")
+    for name, evaluation in evaluations.items():
+        key = f"evaluations.{name}"
+        if not isinstance(evaluation, dict):
+            raise ConfigError(f"{key} must have overrides and negatives, got {evaluation!r}")
+        _strings(evaluation.get("overrides", []), f"{key}.overrides")
+        negatives = evaluation.get("negatives")
+        if not isinstance(negatives, list) or not negatives or not set(negatives) <= set(NEGATIVES):
+            raise ConfigError(f"{key}.negatives must be a non-empty list of {NEGATIVES}, got {negatives!r}")
+    lengths = resolved(cfg.get("seq_len"))
+    lengths = lengths if isinstance(lengths, list) else [lengths]
+    for value in lengths:
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+            raise ConfigError(f"seq_len must be null, an integer >= 1 or a list of those, got {value!r}")
+
+
 # --- the tracking commands: track, memory, track_eval -----------------------------------------------------------
 
 TRACK_OUTPUTS = ("ids", "tracks.json", "tracks.mp4")

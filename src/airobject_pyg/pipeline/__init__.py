@@ -9,10 +9,12 @@
 - `run`: a whole training run, as ``train`` does it (`train_and_evaluate`);
 - `checkpoints`: a trained checkpoint and the features and graph configs to evaluate it with (`load_checkpoint`),
   and the one a finished run kept for a stage (`kept_checkpoint`);
-- `extraction`: a config's splits into the feature cache (`extract_splits`).
+- `extraction`: a config's splits into the feature cache (`extract_splits`);
+- `ablation`: the ablation sweep, training and evaluation runs per variant and seed (`run_sweep`).
 """
 
 from ..config import resolved
+from .ablation import run_sweep
 from .checkpoints import kept_checkpoint, load_checkpoint
 from .data import make_datamodule, make_features
 from .evaluation import evaluate, evaluate_and_write, evaluate_negatives, write_evaluation
@@ -37,6 +39,7 @@ __all__ = [
     "make_features",
     "make_trainer",
     "resolved",
+    "run_sweep",
     "seed_and_log",
     "train_and_evaluate",
     "write_evaluation",

@@ -62,10 +62,16 @@ def evaluate(
 
 
 def write_evaluation(
-    cfg: DictConfig, results: dict, run_dir: Path, negatives: str, split: str = "test", meta: dict | None = None
+    cfg: DictConfig,
+    results: dict,
+    run_dir: Path,
+    negatives: str,
+    split: str = "test",
+    meta: dict | None = None,
+    plot: bool = True,
 ) -> Path:
     """``results.json`` (its ``_meta``: the dataset, the split's role, the negatives, the sequence lengths, and
-    ``meta``) and ``pr_curve.png`` of one evaluation in ``run_dir``; returns the results file."""
+    ``meta``) and, with ``plot``, ``pr_curve.png`` of one evaluation in ``run_dir``; returns the results file."""
     run_meta = {
         "dataset": cfg.data.name,
         # A split's role, not its name: a "test" split that chose epochs (or settings) is labelled "val".
@@ -76,8 +82,9 @@ def write_evaluation(
     }
     run_dir.mkdir(parents=True, exist_ok=True)
     path = write_results(results, run_dir / "results.json", meta=run_meta)
-    plot_pr_curves(results, run_dir / "pr_curve.png", title=f"{cfg.data.name} ({negatives})")
-    log.info("wrote %s and %s", path, run_dir / "pr_curve.png")
+    if plot:
+        plot_pr_curves(results, run_dir / "pr_curve.png", title=f"{cfg.data.name} ({negatives})")
+    log.info("wrote %s%s", path, f" and {run_dir / 'pr_curve.png'}" if plot else "")
     return path
 
 

@@ -1,0 +1,107 @@
+# python -m airobject_pyg.ablate hydra.run.dir=<sweep> [variants.tcn.runs=[<run>,...]] [variants.seqnet.runs=[...]]
+# The paper's ablations (Tables 2-5) on the real recipe, for every seed: the recipe's own run (variant `tcn`), whose
+# stage-1 model every temporal variant shares (they train stage 2 only), whose stage-0 weights the graph variant
+# starts its own stage 1 from; the SeqNet baseline's run; then every run's evaluations, each at every sequence length:
+# <sweep>/<variant>/seed<k>/eval/<evaluation>_<negatives>/results.json. A run whose evaluations are all written is
+# skipped, so the same command resumes an interrupted sweep. The tables:
+#   python -m airobject_pyg.report <sweep>/*/seed*/eval/* --spread --metrics pr_auc --out <sweep>
+defaults:
+  - _self_
+  - paths: default
+
+seeds: [0, 1, 2]
+# Overrides of conf/train.yaml every training run starts from (the variant's come after them, then the seed).
+recipe: [experiment=airobject_real]
+# Each variant's `frame` says where its frame model (stages 0-1) comes from:
+#   base:   the recipe itself, its own stages 0-1-2 (exactly one variant); the others start from its checkpoints
+#   shared: the base run's stage-1 model of the same seed, frozen; only stage 2 trains
+#   stage0: its own stage 1 (its input differs), started from the base run's stage-0 weights, then stage 2
+#   own:    its own stages 0-1-2 (other networks)
+# `overrides` (of the recipe) make the variant; `runs` (one per seed, in seeds order) are finished runs to evaluate
+# instead of training here: run folders with checkpoints/<stage>/ (for the base variant also a run that stopped after
+# stage 1, or a stage-1 .ckpt: its stage 2 is then trained here).
+# cached_features=false for the encoders that read every node (attention, temporal GAT, unique features).
+variants:
+  # AirObject as the recipe trains it: the frame-normalised TCN (docs/METHOD.md 5).
+  tcn:
+    frame: base
+    overrides: []
+    runs: null
+  # The paper's TCN: the mean over all nodes of the sequence (paper Table 4's "all features"; the TCN inside the
+  # attention, GAT and unique-features variants).
+  tcn_nodes:
+    frame: shared
+    overrides: [model/temporal=tcn, model.name=airobject_paper_tcn]
+    runs: null
+  attention_tcn:
+    frame: shared
+    overrides:
+      - model/temporal=attention_tcn
+      - model.name=airobject_attention_tcn
+      - stage2.module.cached_features=false
+    runs: null
+  slp:
+    frame: shared
+    overrides: [model/temporal=slp, model.name=airobject_slp]
+    runs: null
+  # The temporal GAT in a 256-wide bottleneck: at full width its [E, 2048] messages over 16 sequences of 4 frames of
+  # real objects (about 160,000 edges) need gigabytes.
+  gat:
+    frame: shared
+    overrides:
+      - model/temporal=gat
+      - model.temporal.width=256
+      - model.name=airobject_gat
+      - stage2.module.cached_features=false
+    runs: null
+  concat_slp_seqnet:
+    frame: shared
+    overrides:
+      - model/temporal=concat_slp_seqnet
+      - model.name=airobject_concat_slp_seqnet
+    runs: null
+  # Paper Table 4: nodes merged by dominant location; compare with tcn_nodes (the same TCN over all nodes).
+  unique_features:
+    frame: shared
+    overrides:
+      - model/temporal=unique_features
+      - model.name=airobject_unique_features
+      - stage2.module.cached_features=false
+    runs: null
+  # Paper Table 2: fully connected object graphs. The graph is the frame model's input, so stage 1 trains again (from
+  # the Delaunay run's stage 0: shortened, no pre-training on complete graphs), with the graph attention computed
+  # densely (gat_complete: the same layer, without GATConv's per-edge messages). Its own names for its 2D and 3D rows.
+  complete_graph:
+    frame: stage0
+    overrides:
+      - graph=complete
+      - model/encoder/conv=gat_complete
+      - model.name=airobject_complete_graph
+      - model.frame_name=2d_baseline_complete_graph
+      - model.mean_name=3d_baseline_complete_graph
+    runs: null
+  # NetVLAD (stages 0-1) and SeqNet (stage 2) trained the same way (the real recipe's baselines).
+  seqnet:
+    frame: own
+    overrides: [model=seqnet]
+    runs: null
+
+# Where every run is evaluated: overrides of conf/evaluate.yaml (the checkpoint's own features and graph), and the
+# negatives to score. The 10 labelled objects of the recipe's test split are the only objects of their videos, so
+# within-video negatives do not exist there (every score would be a positive): cross-video only.
+evaluations:
+  val:
+    overrides: [data=real_mix]
+    negatives: [cross_video]
+  davis2017_multi:
+    overrides: [data=davis]
+    negatives: [within_video, cross_video]
+# Frames per descriptor, every evaluation (paper Table 3); null: one descriptor per half.
+seq_len: [1, 2, 4, 8, 16, null]
+print_config: true
+
+hydra:
+  run:
+    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,201 @@
+"""The ablation sweep of ``python -m airobject_pyg.ablate`` (``conf/ablate.yaml``): the paper's Tables 2-5 on a
+training recipe, seed by seed.
+
+For each seed the base variant (the recipe itself) is trained, or taken from a finished run; every ``shared``
+variant trains stage 2 only, over the base run's kept stage-1 checkpoint (`kept_checkpoint`: the same frozen frame
+model for all of them); a ``stage0`` variant (another graph) trains its own stage 1 from the base run's stage-0
+weights (``pretrain.checkpoint``); an ``own`` variant (other networks) trains everything. Each run is an ordinary
+``train`` run in ``<sweep>/<variant>/seed<k>/`` (its composed config in ``.hydra/``), evaluated as ``evaluate``
+would (`evaluate_negatives`: one describer pass per sequence length for all negatives) into
+``<sweep>/<variant>/seed<k>/eval/<evaluation>_<negatives>/results.json``, whose ``_meta`` names the variant, the
+seed and the checkpoint. A run whose evaluations are all written is skipped, a training run that has written its
+``results.json`` is not trained again, and an interrupted one starts over: the same command resumes a sweep.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import DictConfig, OmegaConf
+
+from ..checks import check_ablate_config, check_evaluate_config
+from ..config import CONFIG_DIR, resolved
+from ..io import atomic_write
+from .checkpoints import kept_checkpoint, load_checkpoint
+from .data import make_datamodule
+from .evaluation import evaluate_negatives, write_evaluation
+from .run import train_and_evaluate
+
+log = logging.getLogger(__name__)
+
+RUNS_FILE = "runs.txt"
+"""The sweep's list of evaluation folders, in variant then seed order (``report $(cat <sweep>/runs.txt)``)."""
+
+
+@dataclass(frozen=True)
+class FrameCheckpoints:
+    """The base run's frame model of one seed: its kept stage-1 checkpoint and, when it has one, stage 0's."""
+
+    stage1: Path
+    stage0: Path | None
+
+
+def compose_app(name: str, overrides: list[str]) -> DictConfig:
+    """``conf/<name>.yaml`` composed with ``overrides``, inside a running Hydra app or outside one."""
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name=name, overrides=overrides)
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=name, overrides=overrides)
+
+
+def quoted(value: object) -> str:
+    """A value as a Hydra override's right-hand side: a quoted string (paths may hold ``=`` or ``,``)."""
+    text = str(value).replace("\\", "\\\\").replace("'", "\\'")
+    return f"'{text}'"
+
+
+def shared_overrides(cfg: DictConfig) -> list[str]:
+    """The sweep's paths (all but its own output folder) for every config it composes."""
+    paths = resolved(cfg.paths)
+    return [f"paths.{key}={quoted(value)}" for key, value in paths.items() if key != "output_dir"]
+
+
+def seq_len_override(cfg: DictConfig) -> str:
+    lengths = resolved(cfg.seq_len)
+    lengths = lengths if isinstance(lengths, list) else [lengths]
+    return "eval.seq_len=[" + ",".join("null" if v is None else str(v) for v in lengths) + "]"
+
+
+def evaluated_stage(run: Path) -> str:
+    """The stage of a finished run that is evaluated: its stage 2 where it has one, else its stage 1."""
+    return "stage2" if (run / "checkpoints" / "stage2").is_dir() else "stage1"
+
+
+def frame_checkpoints(source: Path) -> FrameCheckpoints:
+    """The frame model of a base run (a run folder), or a stage-1 checkpoint file alone."""
+    if source.is_file():
+        return FrameCheckpoints(source, None)
+    stage0 = kept_checkpoint(source, "stage0") if (source / "checkpoints" / "stage0").is_dir() else None
+    return FrameCheckpoints(kept_checkpoint(source, "stage1"), stage0)
+
+
+def evaluation_dirs(cfg: DictConfig, run: Path) -> list[Path]:
+    """Where a run's evaluations go: ``<run>/eval/<evaluation>_<negatives>``, in config order."""
+    return [run / "eval" / f"{name}_{mode}" for name, e in cfg.evaluations.items() for mode in e.negatives]
+
+
+def train_run(cfg: DictConfig, overrides: list[str], run: Path) -> None:
+    """One ``train`` run of ``overrides`` in ``run`` (nothing when it wrote its ``results.json`` already; an
+    interrupted one starts over)."""
+    if (run / "results.json").is_file():
+        log.info("%s: trained already", run)
+        return
+    for leftover in ("checkpoints", "logs"):
+        if (run / leftover).exists():
+            log.warning("%s: an interrupted run left %s/; it is removed and the run starts over", run, leftover)
+            shutil.rmtree(run / leftover)
+    overrides = [*overrides, *shared_overrides(cfg), f"paths.output_dir={quoted(run)}"]
+    train_cfg = compose_app("train", overrides)
+    run.mkdir(parents=True, exist_ok=True)
+    (run / ".hydra").mkdir(exist_ok=True)
+    OmegaConf.save(train_cfg, run / ".hydra" / "config.yaml")
+    OmegaConf.save(OmegaConf.create(overrides), run / ".hydra" / "overrides.yaml")
+    train_and_evaluate(train_cfg)
+
+
+def evaluate_run(cfg: DictConfig, checkpoint: Path, run: Path, variant: str, seed: int) -> None:
+    """Every evaluation of ``cfg.evaluations`` of one checkpoint, each at every sequence length and with each of its
+    negatives, into `evaluation_dirs` (those already written are skipped)."""
+    for name, evaluation in cfg.evaluations.items():
+        folders = {mode: run / "eval" / f"{name}_{mode}" for mode in evaluation.negatives}
+        if all((folder / "results.json").is_file() for folder in folders.values()):
+            continue
+        overrides = [
+            f"checkpoint={quoted(checkpoint)}",
+            *evaluation.overrides,
+            seq_len_override(cfg),
+            f"seed={seed}",
+            *shared_overrides(cfg),
+            f"paths.output_dir={quoted(run / 'eval')}",
+        ]
+        eval_cfg = compose_app("evaluate", overrides)
+        check_evaluate_config(eval_cfg)
+        module, features, graph = load_checkpoint(eval_cfg)
+        module.to(torch.device(eval_cfg.device))
+        datamodule = make_datamodule(eval_cfg, features=features, graph=graph)
+        results = evaluate_negatives(eval_cfg, datamodule, module, list(evaluation.negatives))
+        meta = {"evaluation": name, "variant": variant, "seed": seed, "checkpoint": str(checkpoint)}
+        for mode, found in results.items():
+            write_evaluation(eval_cfg, found, folders[mode], mode, meta=meta, plot=False)  # report plots them
+
+
+def run_variant(
+    cfg: DictConfig, name: str, seed: int, index: int, frame: FrameCheckpoints | None
+) -> tuple[Path, FrameCheckpoints | None]:
+    """Train (unless its runs are given or it is done) and evaluate one variant for one seed.
+
+    Returns:
+        The run folder, and the frame model for the other variants (the base variant's; ``frame`` otherwise).
+    """
+    variant = cfg.variants[name]
+    given = Path(variant.runs[index]) if variant.get("runs") else None
+    run = Path(cfg.paths.output_dir) / name / f"seed{seed}"
+    overrides = [*cfg.recipe, *variant.overrides, f"seed={seed}"]
+    if variant.frame == "base":
+        if given is None:
+            train_run(cfg, overrides, run)
+            frame = frame_checkpoints(run)
+        else:
+            frame = frame_checkpoints(given)
+            if given.is_file() or evaluated_stage(given) == "stage1":
+                log.info("%s seed %d: stage 2 from %s", name, seed, frame.stage1)
+                train_run(cfg, [*overrides, f"stage1.checkpoint={quoted(frame.stage1)}"], run)
+                given = None
+    elif given is None and variant.frame == "shared":
+        train_run(cfg, [*overrides, f"stage1.checkpoint={quoted(frame.stage1)}"], run)
+    elif given is None and variant.frame == "stage0":
+        if frame.stage0 is None:
+            log.warning("%s seed %d: the base run has no stage 0; this variant trains its own", name, seed)
+            train_run(cfg, overrides, run)
+        else:
+            train_run(cfg, [*overrides, f"pretrain.checkpoint={quoted(frame.stage0)}"], run)
+    elif given is None:
+        train_run(cfg, overrides, run)
+    source = given if given is not None else run
+    checkpoint = kept_checkpoint(source, evaluated_stage(source))
+    log.info("%s seed %d: evaluating %s", name, seed, checkpoint)
+    evaluate_run(cfg, checkpoint, run, name, seed)
+    gc.collect()
+    return run, frame
+
+
+def run_sweep(cfg: DictConfig) -> list[Path]:
+    """The whole sweep, seed by seed, the base variant first; writes ``<sweep>/runs.txt``.
+
+    Returns:
+        Every evaluation folder (each with its ``results.json``), in variant order, seed by seed within a variant.
+    """
+    check_ablate_config(cfg)
+    if cfg.get("print_config"):
+        log.info("config:\n%s", OmegaConf.to_yaml(cfg, resolve=False))
+    base = next(name for name, v in cfg.variants.items() if v.frame == "base")
+    order = [base, *(name for name in cfg.variants if name != base)]
+    runs: dict[str, list[Path]] = {name: [] for name in cfg.variants}
+    for index, seed in enumerate(cfg.seeds):
+        frame = None
+        for name in order:
+            run, found = run_variant(cfg, name, seed, index, frame)
+            frame = found if name == base else frame
+            runs[name].append(run)
+    folders = [folder for name in cfg.variants for run in runs[name] for folder in evaluation_dirs(cfg, run)]
+    listing = Path(cfg.paths.output_dir) / RUNS_FILE
+    atomic_write(listing, lambda handle: handle.write("".join(f"{f}\n" for f in folders).encode("utf-8")))
+    log.info("the tables: python -m airobject_pyg.report $(cat %s) --spread --metrics pr_auc", listing)
+    return folders
