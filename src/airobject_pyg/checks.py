@@ -243,6 +243,8 @@ def check_ablate_config(cfg: DictConfig) -> None:
         if not isinstance(runs, list) or len(runs) != len(seeds):
             raise ConfigError(f"{key}.runs must list one run per seed ({len(seeds)}: {seeds}), got {runs!r}")
         for run in runs:
+            if run is None:  # trained here
+                continue
             path = Path(str(run))
             if not path.is_dir() and not (variant["frame"] == "base" and path.is_file()):
                 raise ConfigError(

@@ -17,9 +17,9 @@ recipe: [experiment=airobject_real]
 #   shared: the base run's stage-1 model of the same seed, frozen; only stage 2 trains
 #   stage0: its own stage 1 (its input differs), started from the base run's stage-0 weights, then stage 2
 #   own:    its own stages 0-1-2 (other networks)
-# `overrides` (of the recipe) make the variant; `runs` (one per seed, in seeds order) are finished runs to evaluate
-# instead of training here: run folders with checkpoints/<stage>/ (for the base variant also a run that stopped after
-# stage 1, or a stage-1 .ckpt: its stage 2 is then trained here).
+# `overrides` (of the recipe) make the variant; `runs` (one per seed, in seeds order; null for a seed trained here)
+# are finished runs to evaluate instead of training here: run folders with checkpoints/<stage>/ (for the base variant
+# also a run that stopped after stage 1, or a stage-1 .ckpt: its stage 2 is then trained here).
 # cached_features=false for the encoders that read every node (attention, temporal GAT, unique features).
 variants:
   # AirObject as the recipe trains it: the frame-normalised TCN (docs/METHOD.md 5).

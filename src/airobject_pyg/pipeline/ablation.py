@@ -145,7 +145,7 @@ def run_variant(
         The run folder, and the frame model for the other variants (the base variant's; ``frame`` otherwise).
     """
     variant = cfg.variants[name]
-    given = Path(variant.runs[index]) if variant.get("runs") else None
+    given = Path(variant.runs[index]) if variant.get("runs") and variant.runs[index] is not None else None
     run = Path(cfg.paths.output_dir) / name / f"seed{seed}"
     overrides = [*cfg.recipe, *variant.overrides, f"seed={seed}"]
     if variant.frame == "base":
