@@ -208,10 +208,24 @@ def _strings(value: Any, key: str) -> None:
         raise ConfigError(f"{key} must be a list of overrides (strings), got {value!r}")
 
 
+def _check_given_run(path: Path, key: str, base: bool) -> None:
+    """A finished run given to the sweep: a run folder with the checkpoints it is evaluated from (a base run's
+    stage-1 ones, which the other variants start from), or, for the base variant, a stage-1 checkpoint file."""
+    if base and path.is_file():
+        return
+    if not path.is_dir():
+        raise ConfigError(f"{key}: {path} is not a run folder" + (" or a stage-1 checkpoint" if base else ""))
+    stages = ("stage1",) if base else ("stage1", "stage2")
+    if not any(any((path / "checkpoints" / stage).glob("*.ckpt")) for stage in stages):
+        wanted = " or ".join(f"checkpoints/{stage}/" for stage in stages)
+        raise ConfigError(f"{key}: {path} has no checkpoint in {wanted}: not a finished run")
+
+
 def check_ablate_config(cfg: DictConfig) -> None:
     """Refuse an ablation sweep config that cannot run, before its first training run: the seeds, every variant's
-    frame source (exactly one ``base``), overrides and finished runs (one per seed, each present), the evaluations'
-    negatives and the sequence lengths. (Each run's composed config is checked again by ``train_and_evaluate``.)
+    frame source (exactly one ``base``), overrides and finished runs (one per seed, null for a seed trained here,
+    each a run folder with its checkpoints), the evaluations' negatives and the sequence lengths. (Each run's
+    composed config is checked again by ``train_and_evaluate``.)
 
     Raises:
         ConfigError: A value is missing, of the wrong type or out of range.
@@ -243,14 +257,8 @@ def check_ablate_config(cfg: DictConfig) -> None:
         if not isinstance(runs, list) or len(runs) != len(seeds):
             raise ConfigError(f"{key}.runs must list one run per seed ({len(seeds)}: {seeds}), got {runs!r}")
         for run in runs:
-            if run is None:  # trained here
-                continue
-            path = Path(str(run))
-            if not path.is_dir() and not (variant["frame"] == "base" and path.is_file()):
-                raise ConfigError(
-                    f"{key}.runs: {run} is not a run folder"
-                    + (" or a stage-1 checkpoint" if variant["frame"] == "base" else "")
-                )
+            if run is not None:  # None: trained here
+                _check_given_run(Path(str(run)), f"{key}.runs", base=variant["frame"] == "base")
     evaluations = resolved(cfg.get("evaluations")) or {}
     if not isinstance(evaluations, dict) or not evaluations:
         raise ConfigError("evaluations must name at least one evaluation")
