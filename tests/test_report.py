@@ -174,3 +174,68 @@ def test_report_spread_gives_mean_and_std_over_seed_runs(tmp_path, capsys):
     assert "| airobject | " in table and "76.88 ± 11.49" in table
     rows = [line for line in table.splitlines() if line.startswith(("| airobject", "| floor"))]
     assert "68.75 ± 0.00" in rows[1] and all(row.endswith("| 2 |") for row in rows)
+
+
+def seed_runs(tmp_path, shared_2d_seed0=TOY):
+    """Two variants (a, b) over two seeds, each at s_l=1 and whole halves, both reporting the 2D baseline of their
+    seed's shared frame model (``shared_2d_seed0``: what variant b's seed-0 run says it is)."""
+    values = {  # (variant, seed) -> (own s_l=1, own half, 2d)
+        ("a", 0): (TOY, BETTER, TOY),
+        ("b", 0): (TOY, TOY, shared_2d_seed0),
+        ("a", 1): (BETTER, BETTER, BETTER),
+        ("b", 1): (TOY, BETTER, BETTER),
+    }
+    runs = []
+    for (variant, seed), (one, half, frame) in values.items():
+        found = {f"{variant}[s_l=1]": one, f"{variant}[s_l=half]": half, "2d[s_l=1]": frame, "2d[s_l=half]": frame}
+        meta = {"dataset": "davis", "negatives": "cross_video", "seed": seed}
+        runs.append(write_run(tmp_path / f"{variant}{seed}", found, meta))
+    return runs
+
+
+# 68.75 and 85.00: mean 76.88, sample std 11.49. The 2D baseline's seed 0 comes from two runs: counted once.
+EXPECTED_SPREAD = """\
+| Method | davis (cross_video) PR-AUC | davis (cross_video) runs |
+|---|---:|---:|
+| a | 85.00 ± 0.00 | 2 |
+| 2d | 76.88 ± 11.49 | 2 |
+| b | 76.88 ± 11.49 | 2 |
+
+PR-AUC by sequence length: davis (cross_video)
+
+| Method | s_l=1 | all | runs |
+|---|---:|---:|---:|
+| a | 76.88 ± 11.49 | 85.00 ± 0.00 | 2 |
+| 2d | 76.88 ± 11.49 | 76.88 ± 11.49 | 2 |
+| b | 68.75 ± 0.00 | 76.88 ± 11.49 | 2 |"""
+
+
+def test_report_spread_counts_shared_methods_once_per_seed_and_tables_sequence_lengths(tmp_path, capsys):
+    runs = seed_runs(tmp_path)
+    out = tmp_path / "out"
+    assert report.main([*map(str, runs), "--spread", "--metrics", "pr_auc", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.strip() == EXPECTED_SPREAD
+    for name in ("pr_curves.png", "seq_len.png"):
+        assert (out / name).read_bytes()[:8] == PNG_MAGIC and name in captured.err
+
+
+def test_report_spread_stops_where_one_seeds_runs_disagree(tmp_path, capsys):
+    runs = seed_runs(tmp_path, shared_2d_seed0=BETTER)
+    assert report.main([*map(str, runs), "--spread", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "2d[s_l=1] on davis (cross_video) for seed 0 differs between runs a0 (68.7500) and b0 (85.0000)" in err
+    assert not (tmp_path / "pr_curves.png").exists()
+
+
+def test_report_metrics_choose_the_columns(tmp_path, capsys):
+    run = write_run(tmp_path / "run", {"AirObject": BETTER})
+    assert report.main([str(run), "--metrics", "f1, pr_auc", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.strip().splitlines() == [
+        "| Method | F1 | PR-AUC |",
+        "|---|---:|---:|",
+        "| AirObject | 88.89 | 85.00 |",
+    ]
+    with pytest.raises(SystemExit):
+        report.main([str(run), "--metrics", "pr_auc,auc"])
+    assert "--metrics: unknown ['auc']" in capsys.readouterr().err
