@@ -344,8 +344,11 @@ def test_given_runs_must_be_finished_runs(tmp_path, tiny_home):
     with pytest.raises(ConfigError, match=re.escape(f"variants.seqnet.runs: {runs['file']} is not a run folder")):
         check("seqnet", [str(runs["file"]), None, None])  # only the base variant takes a stage-1 checkpoint
     with pytest.raises(ConfigError, match="has no checkpoint in checkpoints/stage1/ or checkpoints/stage2/"):
-        check("slp", [str(runs["empty"]), None, None])
+        check("complete_graph", [str(runs["empty"]), None, None])
     with pytest.raises(ConfigError, match="has no checkpoint in checkpoints/stage1/: not a finished run"):
         check("tcn", [None, None, str(runs["stage2_run"])])  # the other variants start from its stage 1
+    with pytest.raises(ConfigError, match="has no checkpoint in checkpoints/stage2/: not a finished run"):
+        check("slp", [None, str(runs["stage1_run"]), None])  # a shared variant trains stage 2 only
+    check("slp", [None, str(runs["stage2_run"]), None])
     with pytest.raises(ConfigError, match="must list one run per seed"):
         check("tcn", str(runs["stage1_run"]))

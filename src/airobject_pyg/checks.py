@@ -208,14 +208,16 @@ def _strings(value: Any, key: str) -> None:
         raise ConfigError(f"{key} must be a list of overrides (strings), got {value!r}")
 
 
-def _check_given_run(path: Path, key: str, base: bool) -> None:
-    """A finished run given to the sweep: a run folder with the checkpoints it is evaluated from (a base run's
-    stage-1 ones, which the other variants start from), or, for the base variant, a stage-1 checkpoint file."""
+def _check_given_run(path: Path, key: str, frame: str) -> None:
+    """A finished run given to the sweep: a run folder with the checkpoints it is used for (a base run's stage 1,
+    which the other variants start from; a shared variant's stage 2, the only stage it trains; stage 1 or 2 for the
+    others), or, for the base variant, a stage-1 checkpoint file."""
+    base = frame == "base"
     if base and path.is_file():
         return
     if not path.is_dir():
         raise ConfigError(f"{key}: {path} is not a run folder" + (" or a stage-1 checkpoint" if base else ""))
-    stages = ("stage1",) if base else ("stage1", "stage2")
+    stages = {"base": ("stage1",), "shared": ("stage2",)}.get(frame, ("stage1", "stage2"))
     if not any(any((path / "checkpoints" / stage).glob("*.ckpt")) for stage in stages):
         wanted = " or ".join(f"checkpoints/{stage}/" for stage in stages)
         raise ConfigError(f"{key}: {path} has no checkpoint in {wanted}: not a finished run")
@@ -258,7 +260,7 @@ def check_ablate_config(cfg: DictConfig) -> None:
             raise ConfigError(f"{key}.runs must list one run per seed ({len(seeds)}: {seeds}), got {runs!r}")
         for run in runs:
             if run is not None:  # None: trained here
-                _check_given_run(Path(str(run)), f"{key}.runs", base=variant["frame"] == "base")
+                _check_given_run(Path(str(run)), f"{key}.runs", variant["frame"])
     evaluations = resolved(cfg.get("evaluations")) or {}
     if not isinstance(evaluations, dict) or not evaluations:
         raise ConfigError("evaluations must name at least one evaluation")
