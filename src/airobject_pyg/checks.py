@@ -152,7 +152,8 @@ def check_train_config(cfg: DictConfig) -> None:
 
     Epochs: stage 1 at least 1 (0 when it starts from pre-training, which then is its model), stage 2 and
     pre-training at least 1; sequence and batch sizes; the negatives' names; every checkpoint path
-    (``stage1.checkpoint``, ``stage1.resume``, ``stage2.resume``, ``pretrain.resume``) exists, reads, is of the stage
+    (``stage1.checkpoint``, ``stage1.resume``, ``stage2.resume``, ``pretrain.resume``,
+    ``pretrain.checkpoint``) exists, reads, is of the stage
     its key takes and of the configured feature width, and a resumed one holds the networks the config builds.
 
     Raises:
@@ -180,6 +181,7 @@ def check_train_config(cfg: DictConfig) -> None:
     _check_checkpoint(cfg, "stage1.checkpoint", FRAME, same_model=False)
     _check_checkpoint(cfg, "stage1.resume", FRAME, same_model=True)
     _check_checkpoint(cfg, "pretrain.resume", FRAME, same_model=True)
+    _check_checkpoint(cfg, "pretrain.checkpoint", FRAME, same_model=False)
     if cfg.stage2.get("resume") and not OmegaConf.select(cfg, "model.temporal"):
         raise ConfigError(f"stage2.resume={cfg.stage2.resume} is set, but model={cfg.model.get('name')} has no stage 2")
     _check_checkpoint(cfg, "stage2.resume", SEQUENCE, same_model=True)
@@ -193,6 +195,88 @@ def check_evaluate_config(cfg: DictConfig) -> None:
         ConfigError: As `check_train_config`.
     """
     _check_eval(cfg)
+
+
+# --- the ablation sweep ------------------------------------------------------------------------------------------
+
+FRAME_SOURCES = ("base", "shared", "stage0", "own")
+"""Where an ablation variant's frame model comes from (``conf/ablate.yaml``)."""
+
+
+def _strings(value: Any, key: str) -> None:
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise ConfigError(f"{key} must be a list of overrides (strings), got {value!r}")
+
+
+def _check_given_run(path: Path, key: str, frame: str) -> None:
+    """A finished run given to the sweep: a run folder with the checkpoints it is used for (a base run's stage 1,
+    which the other variants start from; a shared variant's stage 2, the only stage it trains; stage 1 or 2 for the
+    others), or, for the base variant, a stage-1 checkpoint file."""
+    base = frame == "base"
+    if base and path.is_file():
+        return
+    if not path.is_dir():
+        raise ConfigError(f"{key}: {path} is not a run folder" + (" or a stage-1 checkpoint" if base else ""))
+    stages = {"base": ("stage1",), "shared": ("stage2",)}.get(frame, ("stage1", "stage2"))
+    if not any(any((path / "checkpoints" / stage).glob("*.ckpt")) for stage in stages):
+        wanted = " or ".join(f"checkpoints/{stage}/" for stage in stages)
+        raise ConfigError(f"{key}: {path} has no checkpoint in {wanted}: not a finished run")
+
+
+def check_ablate_config(cfg: DictConfig) -> None:
+    """Refuse an ablation sweep config that cannot run, before its first training run: the seeds, every variant's
+    frame source (exactly one ``base``), overrides and finished runs (one per seed, null for a seed trained here,
+    each a run folder with its checkpoints), the evaluations' negatives and the sequence lengths. (Each run's
+    composed config is checked again by ``train_and_evaluate``.)
+
+    Raises:
+        ConfigError: A value is missing, of the wrong type or out of range.
+    """
+    seeds = resolved(cfg.get("seeds"))
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
+    ):
+        raise ConfigError(f"seeds must be a non-empty list of integers, got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds must not repeat, got {seeds}")
+    _strings(resolved(cfg.get("recipe")), "recipe")
+    variants = resolved(cfg.get("variants")) or {}
+    if not isinstance(variants, dict) or not variants:
+        raise ConfigError("variants must name at least one variant")
+    bases = [name for name, v in variants.items() if isinstance(v, dict) and v.get("frame") == "base"]
+    if len(bases) != 1:
+        raise ConfigError(f"exactly one variant must have frame: base (the recipe's own run), got {bases}")
+    for name, variant in variants.items():
+        key = f"variants.{name}"
+        if not isinstance(variant, dict) or variant.get("frame") not in FRAME_SOURCES:
+            raise ConfigError(f"{key}.frame must be one of {FRAME_SOURCES}, got {variant!r}")
+        _strings(variant.get("overrides", []), f"{key}.overrides")
+        runs = variant.get("runs")
+        if runs is None:
+            continue
+        if not isinstance(runs, list) or len(runs) != len(seeds):
+            raise ConfigError(f"{key}.runs must list one run per seed ({len(seeds)}: {seeds}), got {runs!r}")
+        for run in runs:
+            if run is not None:  # None: trained here
+                _check_given_run(Path(str(run)), f"{key}.runs", variant["frame"])
+    evaluations = resolved(cfg.get("evaluations")) or {}
+    if not isinstance(evaluations, dict) or not evaluations:
+        raise ConfigError("evaluations must name at least one evaluation")
+    for name, evaluation in evaluations.items():
+        key = f"evaluations.{name}"
+        if not isinstance(evaluation, dict):
+            raise ConfigError(f"{key} must have overrides and negatives, got {evaluation!r}")
+        _strings(evaluation.get("overrides", []), f"{key}.overrides")
+        negatives = evaluation.get("negatives")
+        if not isinstance(negatives, list) or not negatives or not set(negatives) <= set(NEGATIVES):
+            raise ConfigError(f"{key}.negatives must be a non-empty list of {NEGATIVES}, got {negatives!r}")
+    lengths = resolved(cfg.get("seq_len"))
+    lengths = lengths if isinstance(lengths, list) else [lengths]
+    for value in lengths:
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+            raise ConfigError(f"seq_len must be null, an integer >= 1 or a list of those, got {value!r}")
 
 
 # --- the tracking commands: track, memory, track_eval -----------------------------------------------------------
