@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import shared_data
 from PIL import Image
 from pycocotools import mask as rle_mask
 
 from airobject_pyg.data.mots import IGNORE, MotsDataset, read_mots_png
 from airobject_pyg.data.video import DatasetError
-from conftest import shared_data
 
 
 def write_sequence(root, name="0002", frames=3):

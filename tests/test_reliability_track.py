@@ -35,7 +35,7 @@ from airobject_pyg.data.pretrain.sources import UnlabelledVideos
 from airobject_pyg.data.video import DatasetError
 from airobject_pyg.io import STALE_TMP_SECONDS, leftovers
 from airobject_pyg.tracking import Tracker
-from airobject_pyg.tracking.evaluation import davis_frames
+from airobject_pyg.tracking.evaluation import ground_truth
 from airobject_pyg.tracking.factory import load_model, make_tracker
 from airobject_pyg.tracking.memory import MemoryFileError, ObjectMemory
 from airobject_pyg.tracking.video_io import PALETTE, AnnotatedVideo, open_video, read_ids, write_ids
@@ -211,9 +211,14 @@ BAD_VALUES = [
     ("fps=fast", r"fps must be a number > 0, got 'fast'"),
     ("video_out=no", r"video_out must be true or false, got 'no'"),
     ("video_out=maybe", r"video_out must be true or false, got 'maybe'"),
-    ("threshold=1.5", r"threshold must be a number in \[-1.0, 1.0\], got 1.5"),
-    ("threshold=-2", r"threshold must be a number in \[-1.0, 1.0\], got -2"),
-    ("iou_weight=2", r"iou_weight must be a number in \[0.0, 1.0\], got 2"),
+    ("association.reid_threshold=1.5", r"association.reid_threshold must be a number in \[-1.0, 1.0\], got 1.5"),
+    ("association.cosine_gate=-2", r"association.cosine_gate must be a number in \[-1.0, 1.0\], got -2"),
+    ("association.iou_weight=2", r"association.iou_weight must be a number in \[0.0, 1.0\], got 2"),
+    ("association.iou_gate=0", r"association.iou_gate must be a number in \(0.0, 1.0\], got 0"),
+    ("association.overlap=centre", r"association.overlap must be one of \('mask', 'box'\), got 'centre'"),
+    ("association.max_age=-1", r"association.max_age must be an integer >= 0, got -1"),
+    ("association.min_hits=0", r"association.min_hits must be an integer >= 1, got 0"),
+    ("mots_class=0", r"mots_class must be an integer >= 1, got 0"),
     ("window=0", r"window must be an integer >= 1, got 0"),
     ("min_keypoints=2.5", r"min_keypoints must be an integer >= 1, got 2.5"),
     ("bf16=yes", r"bf16 must be true or false, got 'yes'"),
@@ -265,13 +270,13 @@ def test_a_run_folder_holding_an_earlier_run_is_refused_or_replaced_with_overwri
     short, short_masks = video(tmp_path / "short", frames=3)
     with monkeypatch.context() as guard:
         guard.setattr(Tracker, "step", lambda *a: pytest.fail("a frame was tracked before the refusal"))
-        match = r"holds the outputs of an earlier run \(ids/ \(8 files\), tracks\.json, tracks\.mp4\).*overwrite=true"
+        match = r"earlier run \(ids/ \(8 files\), tracks\.txt, tracks\.json, tracks\.mp4\).*overwrite=true"
         with pytest.raises(ConfigError, match=match):
             track.main(track_config(tmp_path, tiny_home, short, short_masks, "method=iou"))
     assert len(list((tmp_path / "run" / "ids").iterdir())) == 8  # untouched
     track.main(track_config(tmp_path, tiny_home, short, short_masks, "method=iou", "overwrite=true", "video_out=false"))
     run = tmp_path / "run"
-    assert contents(run) == ["ids", "ids/00000.png", "ids/00001.png", "ids/00002.png", "tracks.json"]
+    assert contents(run) == ["ids", "ids/00000.png", "ids/00001.png", "ids/00002.png", "tracks.json", "tracks.txt"]
     assert json.loads((run / "tracks.json").read_text())["video"] == str(short)
 
 
@@ -281,11 +286,11 @@ def test_an_interrupted_track_removes_what_it_wrote_and_a_killed_ones_leftovers_
     frames, masks = video(tmp_path, frames=6)
     step, calls = Tracker.step, []
 
-    def interrupted(self, image, frame_masks):
+    def interrupted(self, image, frame_masks, colour=None):
         calls.append(1)
         if len(calls) == 4:
             raise KeyboardInterrupt  # Ctrl-C at the fourth frame
-        return step(self, image, frame_masks)
+        return step(self, image, frame_masks, colour)
 
     monkeypatch.setattr(Tracker, "step", interrupted)
     with pytest.raises(KeyboardInterrupt):
@@ -340,7 +345,7 @@ def test_more_than_254_identities_are_written_as_16_bit_pngs_and_read_back(tmp_p
             y, x = 9 * (k // 10) + 3 * t, 12 * (k % 10) + 3 * t
             stack[t, k, y : y + 3, x : x + 3] = True
     np.savez(tmp_path / "m.npz", masks=stack)
-    cfg = track_config(tmp_path, tiny_home, frames, tmp_path / "m.npz", "method=iou", "threshold=0.5")
+    cfg = track_config(tmp_path, tiny_home, frames, tmp_path / "m.npz", "method=iou", "association.iou_gate=0.5")
     record = track.main(cfg)
     assert len(record["objects"]) == 300
     last = read_ids(tmp_path / "run" / "ids" / "00002.png")
@@ -384,7 +389,7 @@ def test_frames_img1_to_img12_play_in_natural_order_everywhere(tmp_path, tiny_ho
     assert [p.stem for p in open_video(frames, masks).frames] == names
     assert [f.image_path.stem for f in DavisDataset(root).load("v").frames] == names
     assert [f.image_path.stem for f in UnlabelledVideos(root / "JPEGImages").load("v").frames] == names
-    record = track.main(track_config(tmp_path, tiny_home, frames, masks, "method=iou", "threshold=0.3"))
+    record = track.main(track_config(tmp_path, tiny_home, frames, masks, "method=iou"))
     assert {k: o["frames"] for k, o in record["objects"].items()} == {"1": list(range(12))}  # one object, in order
 
 
@@ -404,7 +409,8 @@ def built(checkpoint, tmp_path_factory, tiny_home):
     tmp = tmp_path_factory.mktemp("memory")
     frames, masks = video(tmp, frames=4, objects=3)
     mem = tmp / "store" / "objects.npz"
-    memory.main(memory_config(tmp, tiny_home, "build", mem, frames, masks, f"checkpoint={checkpoint}", "threshold=0.3"))
+    ckpt = f"checkpoint={checkpoint}"
+    memory.main(memory_config(tmp, tiny_home, "build", mem, frames, masks, ckpt, "association.reid_threshold=0.3"))
     return mem, frames, masks
 
 
@@ -615,7 +621,16 @@ def test_a_query_answers_every_video_and_says_when_one_has_no_object(built, chec
 
 
 def eval_config(tmp_path, home, val, test, *overrides):
-    return compose_config("track_eval", [f"val={val}", f"test={test}", *overrides], tmp_path / "run", home)
+    """``track_eval`` on the DAVIS-layout folders ``val`` and ``test`` (sets named so), IoU-only and temporal."""
+    sets = [
+        "~val.mots",
+        "~test.davis",
+        f"+val.val={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{val}'}}",
+        f"+test.test={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{test}'}}",
+        "methods=[iou,temporal]",
+        "search.rounds=1",
+    ]
+    return compose_config("track_eval", [*sets, *overrides], tmp_path / "run", home)
 
 
 def test_track_eval_checks_annotations_and_its_folder_before_work(
@@ -627,7 +642,8 @@ def test_track_eval_checks_annotations_and_its_folder_before_work(
     ckpt = f"checkpoint={checkpoint}"
     for png in (test / "Annotations" / "d").iterdir():
         png.unlink()
-    with pytest.raises(DatasetError, match=r"test=.*video 'd' has no annotations \(.*d holds no PNG of its frames\)"):
+    match = r"test\.test .*video 'd' has no annotations \(.*d holds no PNG of its frames"
+    with pytest.raises(DatasetError, match=match):
         track_eval.main(eval_config(tmp_path, tiny_home, val, test, ckpt))
     (test / "Annotations" / "d").rmdir()
     with pytest.raises(DatasetError, match=r"video 'd' has no annotations \(.*d does not exist\)"):
@@ -637,6 +653,17 @@ def test_track_eval_checks_annotations_and_its_folder_before_work(
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, f"checkpoint={stage1}"))
     with pytest.raises(ConfigError, match="segments must be an integer >= 1, got 0"):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "segments=0"))
+    with pytest.raises(ConfigError, match=r"methods must be a non-empty list of .*, got \['iou', 'nearest'\]"):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "methods=[iou,nearest]"))
+    with pytest.raises(ConfigError, match=r"search.values.iou_gate: iou_gate must be > 0"):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "search.values.iou_gate=[0,0.5]"))
+    with pytest.raises(ConfigError, match=r"search.values.speed: not an association setting"):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "+search.values.speed=[1]"))
+    match = r"method=crop needs crop embeddings: features with crops .* but features=sift has none"
+    with pytest.raises(ConfigError, match=match):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, "features=sift", "methods=[crop]"))
+    with pytest.raises(ConfigError, match=r"method=floor needs checkpoint=<a trained checkpoint> or features="):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, "~features", "methods=[floor]"))
     read_only(tmp_path / "run")
     with pytest.raises(ConfigError, match=r"run folder \(paths\.output_dir\) .*run cannot be written"):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt))
@@ -646,8 +673,8 @@ def test_a_video_whose_annotations_hold_no_object_is_named(tmp_path):
     root = davis_layout(tmp_path / "d", videos=("a", "b"), frames=3, objects=1)
     for png in (root / "Annotations" / "b").iterdir():
         labels_png(png, np.zeros((H, W), np.uint8))
-    with pytest.raises(DatasetError, match=r"DAVIS video 'b' .*: no object in any of its 3 frames' annotations"):
-        davis_frames(DavisDataset(root))
+    with pytest.raises(DatasetError, match=r"video 'b' of .*: no object in any of its 3 frames' annotations"):
+        ground_truth(DavisDataset(root))
 
 
 def test_track_eval_prints_its_table_before_it_writes_and_refuses_an_earlier_run(
@@ -668,7 +695,9 @@ def test_track_eval_prints_its_table_before_it_writes_and_refuses_an_earlier_run
     monkeypatch.setattr(track_eval, "write_json", unwritable)
     with caplog.at_level(logging.ERROR), pytest.raises(OSError, match="Read-only file system"):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "overwrite=true"))
-    assert "| temporal+iou | 0.1 / 0.25 | 50.0 | 50.0 / 40.0 / 55.0 |" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "| iou | val | 50.0 | 40.0 | 55.0 | 3 / 2 | 50.0 | 40.0 | 55.0 | 3 / 2 |" in printed
+    assert "| temporal | test | 50.0 | 40.0 | 55.0 | 3 / 2 |" in printed
     assert "the table above could not be written" in caplog.text
 
 

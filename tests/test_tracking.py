@@ -19,29 +19,31 @@ from test_reliability_data import davis_layout
 from airobject_pyg import track
 from airobject_pyg.data.davis import DavisDataset, read_annotation
 from airobject_pyg.data.video import DatasetError
+from airobject_pyg.features.cache import FeatureCache
 from airobject_pyg.nn.encoder import GraphEncoder
 from airobject_pyg.nn.frame_models import AirCode
 from airobject_pyg.nn.heads import FrameHead
 from airobject_pyg.nn.temporal import TCN, AttentionTCN, MeanOfFrames
 from airobject_pyg.sequence import collate, make_sequence
-from airobject_pyg.tracking import FrameObservation, ObjectState, StreamingDescriber, Tracker, mask_iou
+from airobject_pyg.tracking import Association, FrameObservation, ObjectState, StreamingDescriber, Tracker, mask_iou
 from airobject_pyg.tracking.evaluation import (
     GroundTruthFrame,
     ObservationCache,
-    davis_frames,
     evaluate_tracker,
+    ground_truth,
     hidden_ids,
     protocol_sequences,
     trackeval_scores,
 )
-from airobject_pyg.tracking.factory import make_tracker
+from airobject_pyg.tracking.factory import load_model, make_tracker
 from airobject_pyg.tracking.memory import MemoryFileError, ObjectMemory
+from airobject_pyg.tracking.regions import BoxMask
 from airobject_pyg.tracking.video_io import AnnotatedVideo, read_masks, write_ids
 
 D_P, D_O = 8, 32
-# The floor's threshold (track_eval's choice for gated AirObject) and the IDF1 margin over IoU-only association
-# on the shared DAVIS-2017 sample (revisit protocol; measured 4.7).
-FLOOR_THRESHOLD, MARGIN = 0.4, 2.0
+# The floor's re-identification threshold and its margin over IoU-only association (HOTA and IDF1) on the shared
+# DAVIS-2017 sample, continuous (measured 4.9 and 7.8).
+FLOOR_THRESHOLD, MARGIN = 0.8, 2.0
 
 
 def small_model(temporal):
@@ -87,6 +89,9 @@ class UnitDescriber:
     window = 1
     method = "single_frame"
 
+    def usable(self, obs):
+        return obs is not None and obs.descriptor is not None
+
     def describe(self, states):
         return torch.stack([s.last_descriptor for s in states])
 
@@ -107,7 +112,8 @@ E = np.eye(4)
 
 
 def test_the_assignment_pairs_rows_with_columns_and_reidentifies_after_an_absence():
-    tracker = Tracker(UnitDescriber(), None, None, method="single_frame", threshold=0.9)
+    settings = Association(reid_threshold=0.9, cosine_gate=0.5)
+    tracker = Tracker(UnitDescriber(), None, None, method="single_frame", association=settings)
     assert tracker.assign([box_mask(0), box_mask(10)], [obs(E[0]), obs(E[1])]) == [1, 2]
     # More objects than known ones, in another order: the authors' code (columns only) pairs them wrongly.
     assert tracker.assign([box_mask(20), box_mask(10), box_mask(0)], [obs(E[2]), obs(E[1]), obs(E[0])]) == [3, 2, 1]
@@ -121,13 +127,13 @@ def test_the_assignment_pairs_rows_with_columns_and_reidentifies_after_an_absenc
 
 def test_iou_gating_and_the_iou_baseline():
     same = [obs(E[0]), obs(E[0])]
-    gated = Tracker(UnitDescriber(), None, None, method="single_frame", threshold=0.5, iou_weight=0.5)
+    gated = Tracker(UnitDescriber(), None, None, method="single_frame", association=Association(reid_threshold=0.5))
     assert gated.assign([box_mask(0), box_mask(20)], same) == [1, 2]
     assert gated.assign([box_mask(21), box_mask(1)], same) == [2, 1]  # same descriptors: the overlap decides
-    iou = Tracker(None, None, None, method="iou", threshold=0.3)
+    iou = Tracker(None, None, None, method="iou", association=Association(iou_gate=0.3))
     assert iou.assign([box_mask(0), box_mask(20)], [None, None]) == [1, 2]
     assert iou.assign([box_mask(21), box_mask(1), box_mask(10)], [None] * 3) == [2, 1, 3]
-    untracked = Tracker(UnitDescriber(), None, None, method="single_frame", threshold=0.5)
+    untracked = Tracker(UnitDescriber(), None, None, method="single_frame")
     assert untracked.assign([box_mask(0)], [None]) == [0] and untracked.stats.untracked == 1
     with pytest.raises(ValueError, match="method must be one of"):
         Tracker(None, None, None, method="nearest")
@@ -216,13 +222,14 @@ def test_trackeval_scores_known_answers():
 
 def test_protocols_and_hidden_ids():
     videos = {
-        name: [GroundTruthFrame(f"{name}{t}", [(i, box_mask(i))]) for t in range(10)] for i, name in enumerate("ab")
+        name: [GroundTruthFrame(f"{name}{t}", [(i, BoxMask.from_mask(box_mask(i)))]) for t in range(10)]
+        for i, name in enumerate("ab")
     }
     (revisit,) = protocol_sequences(videos, "revisit", segments=2)
     kept = [[0, 1, 2, 3], [7, 8, 9]]  # 10 frames in 3 parts, the middle one (frames 4-6) a gap
     assert [f.image for f in revisit] == [f"{v}{t}" for part in kept for v in "ab" for t in part]
     assert len(protocol_sequences(videos, "continuous")) == 2
-    frames = [GroundTruthFrame("x", [(1, box_mask(0)), (2, box_mask(9)), (3, box_mask(20))])] * 20
+    frames = [GroundTruthFrame("x", [(k, BoxMask.from_mask(box_mask(x))) for k, x in ((1, 0), (2, 9), (3, 20))])] * 20
     orders = {tuple(ids) for ids, _ in hidden_ids(frames)}
     assert len(orders) > 1  # the input order carries no identity
 
@@ -233,8 +240,7 @@ def test_the_track_command_writes_ids_tracks_and_a_video(checkpoint, tmp_path, t
         f"checkpoint={checkpoint}",
         f"video={root / 'JPEGImages' / 'v'}",
         f"masks={root / 'Annotations' / 'v'}",
-        "threshold=0.3",
-        "iou_weight=0.5",
+        "association.reid_threshold=0.3",
     ]
     record = track.main(compose_config("track", overrides, tmp_path / "out", tiny_home))
     out = tmp_path / "out"
@@ -253,10 +259,17 @@ def test_streaming_tracker_on_real_frames_through_the_checkpoint(checkpoint, tmp
     cfg = compose_config("track", [f"checkpoint={checkpoint}", "video=x", "masks=y"], tmp_path / "o", tiny_home)
     tracker = make_tracker(cfg)
     assert isinstance(tracker.describer.temporal, TCN) and tracker.describer.exact
-    videos = davis_frames(DavisDataset(root))
+    videos = ground_truth(DavisDataset(root))
     assert len(videos["v"]) == 3 and [len(f.objects) for f in videos["v"]] == [2, 2, 2]
-    ids = [tracker.step(cv2.imread(str(f.image), cv2.IMREAD_GRAYSCALE), [m for _, m in f.objects]) for f in videos["v"]]
+    grey = [cv2.imread(str(f.image), cv2.IMREAD_GRAYSCALE) for f in videos["v"]]
+    ids = [tracker.step(g, [m.full() for _, m in f.objects]) for g, f in zip(grey, videos["v"])]
     assert ids[0] == [1, 2] and all(len(set(i)) == 2 for i in ids)
+
+
+def davis_sets(split: str, root) -> list[str]:
+    """``track_eval`` overrides: the ``split`` sets are the one DAVIS-layout folder ``root``, named ``split``."""
+    default = {"val": "mots", "test": "davis"}[split]
+    return [f"~{split}.{default}", f"+{split}.{split}={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{root}'}}"]
 
 
 def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path, tiny_home):
@@ -266,16 +279,29 @@ def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path, tin
     val = davis_layout(tmp_path / "val", videos=("a", "b"), frames=6, objects=1)
     test = davis_layout(tmp_path / "test", videos=("c", "d"), frames=6, objects=2)
     out = tmp_path / "eval"
-    overrides = [f"checkpoint={checkpoint}", f"val={val}", f"test={test}", "segments=2"]
+    overrides = [
+        f"checkpoint={checkpoint}",
+        *davis_sets("val", val),
+        *davis_sets("test", test),
+        "segments=2",
+        "features=sift",
+        "methods=[iou,deepsort,floor,temporal]",
+        "search.rounds=1",
+    ]
     results = track_eval.main(compose_config("track_eval", overrides, out, tiny_home))
-    assert json.loads((out / "tracking.json").read_text())["iou"] == json.loads(json.dumps(results["iou"]))
-    for name in track_eval.METHODS:
-        assert 0 <= results[name]["test_revisit"]["HOTA"] <= 100
-    assert results["iou"]["test_continuous"]["HOTA"] == pytest.approx(100)  # static boxes: overlap suffices
-    assert "| temporal+iou |" in track_eval.table(results)
+    saved = json.loads((out / "tracking.json").read_text())
+    assert saved["methods"]["iou"] == json.loads(json.dumps(results["methods"]["iou"]))
+    assert list(results["methods"]) == ["iou", "deepsort", "floor", "temporal"]
+    for row in results["methods"].values():
+        for run in row.get("seeds", [row]):
+            assert sorted(run["scores"]) == ["test/continuous", "test/revisit", "val/continuous", "val/revisit"]
+            assert all(0 <= s["HOTA"] <= 100 for s in run["scores"].values())
+    assert results["methods"]["iou"]["scores"]["test/continuous"]["HOTA"] == pytest.approx(100)  # static boxes
+    assert results["methods"]["temporal"]["seeds"][0]["chosen"]["max_age"] == 30
+    assert "| temporal | test |" in track_eval.table(results)
 
     video, masks = str(test / "JPEGImages" / "c"), str(test / "Annotations" / "c")
-    common = [f"checkpoint={checkpoint}", "threshold=0.3", f"video={video}", f"masks={masks}"]
+    common = [f"checkpoint={checkpoint}", "association.reid_threshold=0.3", f"video={video}", f"masks={masks}"]
     mem = tmp_path / "mem.npz"
     build = compose_config("memory", [*common, "command=build", f"memory={mem}"], tmp_path / "b", tiny_home)
     built = memory.main(build)
@@ -314,22 +340,24 @@ def test_bad_inputs_are_named(tmp_path):
 
 
 def test_the_shared_davis_sample_recovers_identities_and_the_pngs_read_back(checkpoint, tmp_path, tiny_home):
-    """Shuffled ids on real video, the revisit protocol: the floor's descriptors (model-free, so the tiny test
-    checkpoint does not matter) gated by IoU re-identify returning objects better than IoU alone: IDF1 measured
-    58.6 against 53.9, AssA level (48.2 against 48.3). A trained checkpoint's numbers are in the README."""
+    """Shuffled ids on real video, continuous: the floor's descriptors (model-free, so the tiny test checkpoint
+    does not matter) with the overlap keep every identity (measured HOTA and IDF1 100 against IoU-only's 95.1 and
+    92.2, 10 identities for 10 objects against 19). A trained checkpoint's numbers are in the README."""
     needs_trackeval()
     data = shared_data() / "davis2017_multi"
-    cfg = compose_config("track", [f"checkpoint={checkpoint}", "video=x", "masks=y"], tmp_path / "o", tiny_home)
-    observer = make_tracker(cfg)
-    cache = ObservationCache(observer)
-    (sequence,) = protocol_sequences(davis_frames(DavisDataset(data)), "revisit", segments=3)
+    dataset = DavisDataset(data)
+    model = load_model(checkpoint, "floor")
+    cache = ObservationCache(model.describer, model.builder)
+    cache.add(FeatureCache.for_dataset(tiny_home / "features", model.backend, "davis", dataset), dataset, "davis")
+    sequences = protocol_sequences(ground_truth(dataset, source="davis"), "continuous")
     floor = functools.partial(
-        Tracker, observer.describer, None, None, method="floor", threshold=FLOOR_THRESHOLD, iou_weight=0.5
+        Tracker, model.describer, None, None, method="floor", association=Association(reid_threshold=FLOOR_THRESHOLD)
     )
-    iou = functools.partial(Tracker, None, None, None, method="iou", threshold=0.4)
-    scores = {name: evaluate_tracker(make, [sequence], cache) for name, make in (("floor", floor), ("iou", iou))}
-    assert scores["floor"]["IDF1"] > scores["iou"]["IDF1"] + MARGIN, scores
-    assert scores["floor"]["AssA"] > scores["iou"]["AssA"] - 1.0, scores
+    iou = functools.partial(Tracker, None, None, None, method="iou")
+    scores = {"floor": evaluate_tracker(floor, sequences, cache.get), "iou": evaluate_tracker(iou, sequences, None)}
+    for metric in ("HOTA", "IDF1"):
+        assert scores["floor"][metric] > scores["iou"][metric] + MARGIN, scores
+    assert scores["floor"]["identities"] <= 12 < scores["iou"]["identities"], scores
     # The id PNGs of one video read back through the package's DAVIS reader with the tracker's identities.
     video = "dogs-jump"
     out = tmp_path / "track"

@@ -22,7 +22,6 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from airobject_pyg.checks import check_memory_config
-from airobject_pyg.data.images import read_image
 from airobject_pyg.io import remove_outputs
 from airobject_pyg.tracking import Tracker
 from airobject_pyg.tracking.factory import tracker_maker
@@ -41,7 +40,8 @@ def describe_video(make: Callable[[], Tracker], video: VideoInput) -> tuple[np.n
     """
     tracker = make()
     for path, masks in video:
-        tracker.step(read_image(path), masks)
+        image, colour = tracker.read(path)
+        tracker.step(image, masks, colour)
     objects = [o for o in tracker.objects if o.state.frames]
     if not objects:
         return np.zeros((0, 0), np.float32), []

@@ -1,7 +1,8 @@
 """`python -m airobject_pyg.track checkpoint=<ckpt> video=<frames dir> masks=<masks>`: identities across a video.
 
 Writes into the run directory ``ids/<stem>.png`` (pixel value = identity: a DAVIS palette PNG, or 16-bit where a
-frame holds an identity above 254), ``tracks.json`` (per identity: frames, boxes, assignment scores, first and last
+frame holds an identity above 254), ``tracks.txt`` (the same in the MOTS txt format, which TrackEval's
+MOTSChallenge scripts score), ``tracks.json`` (per identity: frames, boxes, assignment scores, first and last
 seen; written last) and ``tracks.mp4`` (the frames with coloured masks and ids). Everything is checked before the
 first frame (`airobject_pyg.checks.check_track_config`); a run that fails or is interrupted removes what it wrote.
 """
@@ -21,7 +22,7 @@ from airobject_pyg.checks import TRACK_OUTPUTS, check_track_config
 from airobject_pyg.data.images import read_image
 from airobject_pyg.io import remove_outputs
 from airobject_pyg.tracking.factory import make_tracker
-from airobject_pyg.tracking.video_io import AnnotatedVideo, write_ids, write_json
+from airobject_pyg.tracking.video_io import AnnotatedVideo, frame_number, mots_lines, write_ids, write_json, write_text
 
 log = logging.getLogger(__name__)
 
@@ -44,13 +45,16 @@ def main(cfg: DictConfig) -> dict:
             if cfg.video_out:
                 annotated = stack.enter_context(AnnotatedVideo(out / "tracks.mp4", video.size, cfg.fps))
             bar = tqdm(video, total=len(video), unit="frame")
-            for path, masks in bar:
-                grey = read_image(path)  # decoded to grey as the training features were (not converted from colour)
-                ids = tracker.step(grey, masks)
-                write_ids(out / "ids" / f"{path.stem}.png", masks, ids, grey.shape)
+            lines = []
+            for t, (path, masks) in enumerate(bar):
+                image, colour = tracker.read(path)  # decoded as the training features were (grey: not converted)
+                ids = tracker.step(image, masks, colour)
+                labels = write_ids(out / "ids" / f"{path.stem}.png", masks, ids, video.size)
+                lines += mots_lines(frame_number(path, t), labels, cfg.mots_class)
                 if annotated is not None:
-                    annotated.add(read_image(path, color=True), masks, ids)
+                    annotated.add(colour if colour is not None else read_image(path, color=True), masks, ids)
                 bar.set_postfix(identities=tracker.stats.identities)
+            write_text(out / "tracks.txt", lines)
         seconds = time.perf_counter() - start
         record = {
             "method": cfg.method,
@@ -64,12 +68,15 @@ def main(cfg: DictConfig) -> dict:
         log.error("track stopped after %d of %d frames; its outputs were removed", tracker.stats.frames, len(video))
         raise
     log.info(
-        "%d frames in %.1f s (%.1f frames/s): %d identities, %d object-frames untracked (too few keypoints); %s",
+        "%d frames in %.1f s (%.1f frames/s): %d identities (%d re-identifications), %d object-frames untracked "
+        "(too few keypoints), %d of tentative tracks; %s",
         len(video),
         seconds,
         len(video) / max(seconds, 1e-9),
         tracker.stats.identities,
+        tracker.stats.reidentified,
         tracker.stats.untracked,
+        tracker.stats.tentative,
         out,
     )
     return record

@@ -1,76 +1,179 @@
-"""`python -m airobject_pyg.track_eval checkpoint=<ckpt> val=<DAVIS root> val_split=<file> test=<DAVIS root>`
+"""`python -m airobject_pyg.track_eval [checkpoint=<ckpt> | checkpoint=[<seed 0>,<seed 1>,...]]`
 
-Compares association methods with TrackEval on real video (`airobject_pyg.tracking.evaluation`): mask IoU only,
-the untrained floor (mean of the object's keypoint descriptors), single-frame AirObject descriptors, the 3D
-baseline, streaming temporal AirObject, and temporal + IoU gating. Each method's threshold (and the gate's weight)
-is chosen on the validation videos (revisit protocol, best HOTA); the test videos are then scored once per
-protocol. Prints a markdown table, then writes ``tracking.json`` into the run directory. Everything is checked
-before a video is read (`airobject_pyg.checks.check_track_eval_config`); ``conf/track_eval.yaml`` has the options.
+Compares association methods with TrackEval on real video (`airobject_pyg.tracking.evaluation`), in one table: our
+tracker (`airobject_pyg.tracking.Tracker`) with each descriptor (the untrained floor and crop embeddings, and a
+checkpoint's single-frame, 3D-baseline and temporal AirObject descriptors), IoU-only association, and DeepSORT
+(`airobject_pyg.tracking.deepsort`) with its defaults. Each of our methods' association settings is chosen on the
+``val`` sets (`choose`: both protocols, the best mean HOTA); then every set, ``val`` and ``test``, is scored on both
+protocols. Observations are computed once per run from the feature cache (extracted once, on disk) and shared by
+every setting tried. Prints a markdown table, then writes ``tracking.json`` into the run directory. Everything is
+checked before a video is read (`airobject_pyg.checks.check_track_eval_config`); ``conf/track_eval.yaml`` has the
+options.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-import itertools
 import logging
 import time
 from pathlib import Path
 
 import hydra
+import numpy as np
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from airobject_pyg.checks import check_track_eval_config
-from airobject_pyg.data.davis import DavisDataset
+from airobject_pyg.features.cache import FeatureCache
 from airobject_pyg.io import remove_outputs
-from airobject_pyg.tracking import Tracker
-from airobject_pyg.tracking.evaluation import ObservationCache, davis_frames, evaluate_tracker, protocol_sequences
-from airobject_pyg.tracking.factory import load_model
+from airobject_pyg.tracking import Association, Tracker
+from airobject_pyg.tracking.deepsort import DeepSortPeer, EmbeddingCache, MobileNetEmbedder
+from airobject_pyg.tracking.evaluation import (
+    PROTOCOLS,
+    SUMMARY,
+    ObservationCache,
+    evaluate_tracker,
+    ground_truth,
+    protocol_sequences,
+)
+from airobject_pyg.tracking.factory import TrackingModel, load_model, untrained_model
+from airobject_pyg.tracking.streaming import MODEL_METHODS
 from airobject_pyg.tracking.video_io import write_json
 
 log = logging.getLogger("airobject_pyg.track_eval")
 
-# method name -> (tracker method, iou weights to try); thresholds are tried for each.
-METHODS = {
-    "iou": ("iou", [0.0]),
-    "floor": ("floor", [0.0]),
-    "single_frame": ("single_frame", [0.0]),
-    "mean_of_frames": ("mean_of_frames", [0.0]),
-    "temporal": ("temporal", [0.0]),
-    "temporal+iou": ("temporal", [0.25, 0.5]),
-}
-THRESHOLDS = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+IOU_SETTINGS = ("overlap", "iou_gate")
+"""What ``method=iou`` reads of the association (the rest is about descriptors)."""
+
+
+def choose(score, start: Association, values: dict[str, list], rounds: int) -> tuple[Association, dict]:
+    """Coordinate search: each setting in turn takes the value of its list that scores best (ties: the earlier),
+    the others held, for ``rounds`` passes; each setting tried once (cached).
+
+    Args:
+        score: ``score(association) -> float`` (larger is better).
+        start: The first settings.
+        values: Setting name -> values to try.
+        rounds: Passes over the settings.
+
+    Returns:
+        The chosen settings and every settings' score tried (by their values as a tuple).
+    """
+    tried: dict[tuple, float] = {}
+
+    def measured(a: Association) -> float:
+        key = dataclasses.astuple(a)
+        if key not in tried:
+            tried[key] = score(a)
+        return tried[key]
+
+    best = start
+    for _ in range(rounds):
+        for name, options in values.items():
+            candidates = [dataclasses.replace(best, **{name: v}) for v in options]
+            best = max([best, *candidates], key=measured)
+    return best, tried
+
+
+class Sets:
+    """The val and test sets: their ground truth (`ground_truth`) and protocol sequences, read once."""
+
+    def __init__(self, cfg: DictConfig, datasets: dict[str, dict]) -> None:
+        self.datasets = datasets
+        self.sequences = {}
+        for split, named in datasets.items():
+            for name, dataset in named.items():
+                truth = ground_truth(dataset, source=name)
+                for protocol in PROTOCOLS:
+                    self.sequences[(split, name, protocol)] = protocol_sequences(truth, protocol, cfg.segments)
+
+    def all(self):
+        """``(split, name, dataset)`` of every set."""
+        return [(split, name, d) for split, named in self.datasets.items() for name, d in named.items()]
+
+    def score(self, make, observe, split: str | None = None) -> dict:
+        """Every (set, protocol) of ``split`` (all splits when None) scored."""
+        return {
+            f"{name}/{protocol}": evaluate_tracker(make, sequences, observe)
+            for (s, name, protocol), sequences in self.sequences.items()
+            if split is None or s == split
+        }
+
+
+def observations(cfg: DictConfig, model: TrackingModel, sets: Sets) -> ObservationCache:
+    """Every frame's observations of ``model`` on every set, from the feature cache (extracted where missing)."""
+    cache = ObservationCache(model.describer, model.builder, cfg.min_keypoints)
+    for _, name, dataset in sets.all():
+        features = FeatureCache.for_dataset(cfg.paths.cache_dir, model.backend, name, dataset, crops=model.crops)
+        cache.add(features, dataset, source=name)
+    return cache
+
+
+def evaluate_method(cfg: DictConfig, method: str, model: TrackingModel | None, cache, sets: Sets) -> dict:
+    """Choose a method's settings on the val sets, then score every set with them."""
+    describer = model.describer if model is not None else None
+    observe = cache.get if cache is not None else None
+
+    def make(association: Association):
+        return functools.partial(
+            Tracker, describer, None, None, method=method, association=association, min_keypoints=cfg.min_keypoints
+        )
+
+    def val_score(association: Association) -> float:
+        return float(np.mean([r["HOTA"] for r in sets.score(make(association), observe, "val").values()]))
+
+    values = {k: list(v) for k, v in cfg.search["values"].items() if method != "iou" or k in IOU_SETTINGS}
+    chosen, tried = choose(val_score, instantiate(cfg.association), values, cfg.search.rounds)
+    return {
+        "chosen": dataclasses.asdict(chosen),
+        "settings_tried": len(tried),
+        "scores": sets.score(make(chosen), observe),
+    }
 
 
 @hydra.main(config_path="conf", config_name="track_eval", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
-    checked = check_track_eval_config(cfg)  # every value, video and annotation folder, before any video is read
+    checked = check_track_eval_config(cfg)  # every value, dataset and checkpoint, before any video is read
     if cfg.print_config:
         log.info("config:\n%s", OmegaConf.to_yaml(cfg))
-    model = load_model(cfg.checkpoint, device=cfg.device, bf16=cfg.bf16)
-    describer, backend, builder = model.describer, model.backend, model.builder
-    cache = ObservationCache(Tracker(describer, backend, builder))  # frame-model outputs, shared by every run
-
-    val_videos = davis_frames(DavisDataset(cfg.val, videos=cfg.val_split))
-    test_videos = davis_frames(DavisDataset(cfg.test))
     remove_outputs(checked.earlier)
-    val = protocol_sequences(val_videos, "revisit", cfg.segments)
-    results: dict = {"checkpoint": cfg.checkpoint, "val": sorted(val_videos), "test": sorted(test_videos)}
-    for name, (method, weights) in METHODS.items():
+    sets = Sets(cfg, checked.datasets)
+    results: dict = {
+        "checkpoints": checked.checkpoints,
+        "sets": {split: sorted(named) for split, named in checked.datasets.items()},
+        "chosen_on": "mean HOTA over " + ", ".join(f"{n}/{p}" for n in checked.datasets["val"] for p in PROTOCOLS),
+        "methods": {},
+    }
+    untrained = None
+    for method in cfg.methods:
         start = time.perf_counter()
-        makers = {
-            (threshold, weight): functools.partial(
-                Tracker, describer, backend, builder, method=method, threshold=threshold, iou_weight=weight
-            )
-            for threshold, weight in itertools.product(THRESHOLDS, weights)
-        }
-        scored = {key: evaluate_tracker(make, val, cache) for key, make in makers.items()}
-        best = max(scored, key=lambda key: scored[key]["HOTA"])
-        row = {"chosen_on_val": {"threshold": best[0], "iou_weight": best[1]}, "val_revisit": scored[best]}
-        for protocol in ("continuous", "revisit"):
-            sequences = protocol_sequences(test_videos, protocol, cfg.segments)
-            row[f"test_{protocol}"] = evaluate_tracker(makers[best], sequences, cache)
-        results[name] = row
-        log.info("%s: %s (%.0f s)", name, row, time.perf_counter() - start)
+        if method == "deepsort":
+            embeddings = EmbeddingCache(cfg.paths.cache_dir, MobileNetEmbedder(cfg.device))
+            for _, name, dataset in sets.all():
+                embeddings.add(dataset, source=name)
+            settings = OmegaConf.to_container(cfg.deepsort)
+            scores = sets.score(functools.partial(DeepSortPeer, **settings), embeddings.get)
+            row = {"settings": settings, "scores": scores}
+        elif method == "iou":
+            row = evaluate_method(cfg, method, None, None, sets)
+        elif method not in MODEL_METHODS:
+            if untrained is None:
+                model = untrained_model(cfg.features, None, method, cfg.device)
+                untrained = (model, observations(cfg, model, sets))
+            row = evaluate_method(cfg, method, *untrained, sets)
+        elif not checked.checkpoints:
+            log.info("%s: no checkpoint given, not run", method)
+            continue
+        else:
+            seeds = []
+            for checkpoint in checked.checkpoints:
+                model = load_model(checkpoint, method, cfg.window, cfg.device, cfg.bf16)
+                scored = evaluate_method(cfg, method, model, observations(cfg, model, sets), sets)
+                seeds.append({"checkpoint": checkpoint, **scored})
+            row = {"seeds": seeds}
+        results["methods"][method] = row
+        log.info("%s: %.0f s", method, time.perf_counter() - start)
     print(table(results))
     path = Path(cfg.paths.output_dir) / "tracking.json"
     try:
@@ -82,21 +185,30 @@ def main(cfg: DictConfig) -> dict:
     return results
 
 
+def _cell(rows: list[dict], key: str) -> str:
+    values = [r[key] for r in rows]
+    if key == "identities":
+        return ", ".join(str(v) for v in values)
+    return f"{values[0]:.1f}" if len(values) == 1 else f"{np.mean(values):.1f} ± {np.std(values):.1f}"
+
+
 def table(results: dict) -> str:
-    """The comparison as a markdown table."""
-    lines = [
-        "| method | threshold / IoU weight (val) | val revisit HOTA | test continuous HOTA / AssA / IDF1 "
-        "| test revisit HOTA / AssA / IDF1 | identities (test revisit / objects) |",
-        "|---|---|---:|---:|---:|---:|",
-    ]
-    for name in METHODS:
-        r = results[name]
-        c, v = r["test_continuous"], r["test_revisit"]
-        lines.append(
-            f"| {name} | {r['chosen_on_val']['threshold']} / {r['chosen_on_val']['iou_weight']} "
-            f"| {r['val_revisit']['HOTA']:.1f} | {c['HOTA']:.1f} / {c['AssA']:.1f} / {c['IDF1']:.1f} "
-            f"| {v['HOTA']:.1f} / {v['AssA']:.1f} / {v['IDF1']:.1f} | {v['identities']} / {v['objects']} |"
-        )
+    """The comparison as a markdown table: per method and set, HOTA / AssA / IDF1 and identities per protocol
+    (mean ± std over the checkpoints where a checkpoint takes part)."""
+    head = " | ".join(f"{p} {k}" for p in PROTOCOLS for k in (*SUMMARY[:2], "IDF1", "identities"))
+    lines = [f"| method | set | {head} |", "|---|---|" + "---:|" * (2 * 4)]
+    for method, row in results["methods"].items():
+        runs = row.get("seeds", [row])
+        for name in runs[0]["scores"]:
+            if not name.endswith(f"/{PROTOCOLS[0]}"):
+                continue
+            base = name.rsplit("/", 1)[0]
+            cells = []
+            for protocol in PROTOCOLS:
+                scores = [r["scores"][f"{base}/{protocol}"] for r in runs]
+                cells += [_cell(scores, k) for k in ("HOTA", "AssA", "IDF1")]
+                cells.append(f"{_cell(scores, 'identities')} / {scores[0]['objects']}")
+            lines.append(f"| {method} | {base} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

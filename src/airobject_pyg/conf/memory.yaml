@@ -8,6 +8,9 @@
 defaults:
   - _self_
   - tracker: default
+  # As for track: the untrained methods' features without a checkpoint.
+  - features: null
+  - graph: null
   - paths: default
 
 # build or query.

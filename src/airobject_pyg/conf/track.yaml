@@ -5,14 +5,22 @@
 defaults:
   - _self_
   - tracker: default
+  # Without a checkpoint, the untrained methods (floor, crop, crop_masked) read these (e.g. features=semantic);
+  # with one, a choice here replaces the checkpoint's after a width check.
+  - features: null
+  - graph: null
   - paths: default
 
 # The video's frames: a folder of .jpg images (DAVIS layout: JPEGImages/<video>), played in natural name order.
 video: ???
-# The instance masks: a folder of PNGs, an .npz [T, K, H, W] or a YouTube-VIS .json (airobject_pyg.tracking.video_io).
+# The instance masks: a folder of PNGs (DAVIS palette or binary, MOTS 16-bit), an .npz [T, K, H, W], a YouTube-VIS
+# .json, a MOTS txt (frame id class h w rle) or a MOTChallenge det.txt / gt.txt of boxes (airobject_pyg.tracking.video_io).
 masks: ???
 # A frame without a mask file: error (refused before work), or empty (tracked as a frame with no objects; counted).
 missing_masks: error
+# The MOTS txt of the run (tracks.txt: frame id class height width rle, what TrackEval's MOTSChallenge scripts
+# read), its objects of class mots_class (2: pedestrian).
+mots_class: 2
 # Write the annotated mp4 (true or false), at fps frames per second (> 0).
 video_out: true
 fps: 10

@@ -60,6 +60,27 @@ class TrackStats:
         )
 
 
+def frame_graph(points, builder, min_keypoints: int = MIN_KEYPOINTS) -> Data | None:
+    """One object's graph in one frame, as its track holds it (and as the tracker builds it while it tracks).
+
+    Args:
+        points: The object's `airobject_pyg.features.cache.ObjectPoints` in the frame.
+        builder: The `ObjectGraphBuilder`.
+        min_keypoints: Fewer keypoints inside the mask give no graph.
+
+    Returns:
+        The graph, its object-level embeddings (the crop embeddings) attached as ``[1, C]`` attributes; None with
+        fewer than ``min_keypoints`` keypoints or when the builder makes none.
+    """
+    if len(points.keypoints) < min_keypoints:
+        return None
+    graph = builder.from_points(points.keypoints, points.descriptors, points.box)
+    if graph is not None:
+        for key, embedding in points.embeddings.items():  # object-level inputs: one row per frame graph
+            graph[key] = torch.from_numpy(np.asarray(embedding, dtype=np.float32)).view(1, -1)
+    return graph
+
+
 def build_tracks(videos, builder, min_keypoints: int = MIN_KEYPOINTS) -> tuple[list[ObjectTrack], TrackStats]:
     """Turn cached per-frame object points into object tracks of graphs.
 
@@ -88,12 +109,10 @@ def build_tracks(videos, builder, min_keypoints: int = MIN_KEYPOINTS) -> tuple[l
                 if n < min_keypoints:
                     stats.too_few += 1
                     continue
-                graph = builder.from_points(points.keypoints, points.descriptors, points.box)
+                graph = frame_graph(points, builder, min_keypoints)
                 if graph is None:
                     stats.empty += 1
                     continue
-                for key, embedding in points.embeddings.items():  # object-level inputs: one row per frame graph
-                    graph[key] = torch.from_numpy(np.asarray(embedding, dtype=np.float32)).view(1, -1)
                 frames.append(t)
                 graphs.append(graph)
         for object_id in sorted(per_object):

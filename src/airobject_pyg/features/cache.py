@@ -156,6 +156,14 @@ def settings_key(backend: KeypointBackend, crops: CropEmbedder | None = None) ->
     return f"{backend.name}-{hashlib.sha1(text.encode()).hexdigest()[:12]}"
 
 
+def dataset_key(name: str, dataset: VideoDataset) -> str:
+    """A dataset's folder name in a cache: ``<name>-<first 8 hex digits of the SHA-1 of its resolved root>`` (of its
+    parts' roots, one per line, for a `VideoUnion`); see `FeatureCache.for_dataset`."""
+    parts = getattr(dataset, "parts", None) or [dataset]
+    where = "\n".join(str(Path(p.root).resolve()) for p in parts)
+    return f"{name}-{hashlib.sha1(where.encode()).hexdigest()[:8]}"
+
+
 def object_points(
     keypoints: np.ndarray, descriptors: np.ndarray, masks: dict[int, np.ndarray]
 ) -> dict[int, ObjectPoints]:
@@ -415,9 +423,7 @@ class FeatureCache:
             dataset: The dataset; only its ``root`` is read.
             **kwargs: Passed on to `FeatureCache`.
         """
-        parts = getattr(dataset, "parts", None) or [dataset]
-        where = "\n".join(str(Path(p.root).resolve()) for p in parts)
-        return cls(cache_dir, backend, f"{name}-{hashlib.sha1(where.encode()).hexdigest()[:8]}", **kwargs)
+        return cls(cache_dir, backend, dataset_key(name, dataset), **kwargs)
 
     def path(self, video_name: str) -> Path:
         """The file of a video."""

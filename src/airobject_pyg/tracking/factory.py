@@ -1,5 +1,9 @@
-"""The trained model of the tracking commands, built in one place: ``track``, ``memory`` and ``track_eval`` call
-`load_model` (or `make_tracker`), so a setting such as ``bf16`` or ``device`` reaches the describer in all three.
+"""The model of the tracking commands, built in one place: ``track``, ``memory`` and ``track_eval`` call
+`load_model` (or `tracker_maker`), so a setting such as ``bf16`` or ``device`` reaches the describer in all three.
+
+A checkpoint brings its keypoint backend, crop embedder and graph builder (its features and graph configs); the
+untrained methods (``floor``, ``crop``, ``crop_masked``) run without one on the ``features`` config given
+(`untrained_model`), and ``method=iou`` needs neither.
 """
 
 from __future__ import annotations
@@ -8,24 +12,28 @@ import functools
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from airobject_pyg.features.base import KeypointBackend
+from airobject_pyg.features.crops import CROP_KEYS, CropEmbedder
 from airobject_pyg.graphs import ObjectGraphBuilder
-from airobject_pyg.pipeline import load_checkpoint
-from airobject_pyg.tracking.streaming import StreamingDescriber
+from airobject_pyg.pipeline import load_checkpoint, make_features
+from airobject_pyg.tracking.streaming import MODEL_METHODS, StreamingDescriber
 from airobject_pyg.tracking.tracker import Tracker
 
 
 @dataclass
 class TrackingModel:
-    """A checkpoint ready to track with: its describer and the backend and graph builder it was trained with."""
+    """What a tracker describes objects with: the describer, and the backend, crop embedder (or None) and graph
+    builder its observations are made with."""
 
     describer: StreamingDescriber
     backend: KeypointBackend
     builder: ObjectGraphBuilder
+    crops: CropEmbedder | None = None
 
 
 def load_model(
@@ -34,6 +42,7 @@ def load_model(
     window: int = 16,
     device: str = "cpu",
     bf16: bool = False,
+    features: Any = None,
 ) -> TrackingModel:
     """Read a checkpoint (stage 2, or stage 1 for the single-frame methods) for tracking.
 
@@ -46,11 +55,13 @@ def load_model(
         window: Frames kept per object by temporal encoders that cannot stream exactly.
         device: Where the networks run.
         bf16: Run the frame model under bf16 autocast (`StreamingDescriber`).
+        features: A features config to use instead of the checkpoint's (checked to be of its width).
 
     Returns:
-        The describer, keypoint backend and graph builder.
+        The describer, keypoint backend, graph builder and crop embedder (the checkpoint's features' ``crops``).
     """
-    module, features, graph = load_checkpoint(OmegaConf.create({"checkpoint": str(checkpoint)}))
+    cfg = OmegaConf.create({"checkpoint": str(checkpoint), "features": features})
+    module, features, graph = load_checkpoint(cfg)
     module.eval().to(device)
     fast = getattr(module.frame_model, "for_inference", None)
     describer = StreamingDescriber(
@@ -61,31 +72,69 @@ def load_model(
         device,
         bf16,
     )
-    return TrackingModel(describer, instantiate(features["backend"]), instantiate(graph))
+    backend, crops = make_features(features)
+    return TrackingModel(describer, backend, instantiate(graph), crops)
+
+
+def untrained_model(features: Any, graph: Any = None, method: str = "floor", device: str = "cpu") -> TrackingModel:
+    """The untrained methods' model: no frame model, the features config's backend and crop embedder, the graph
+    config's builder (default: Delaunay, normalised, the training default).
+
+    Raises:
+        ValueError: No features config, or a crop method whose features have no crop embedder.
+    """
+    if not features:
+        raise ValueError(f"method={method} without a checkpoint needs features=<a conf/features choice>")
+    backend, crops = make_features(features)
+    if method in CROP_KEYS and crops is None:
+        raise ValueError(
+            f"method={method} needs crop embeddings: features with crops (features=semantic, or "
+            f"features/crops=lite2), got features={features.get('name')} without"
+        )
+    builder = instantiate(graph) if graph else ObjectGraphBuilder()
+    return TrackingModel(StreamingDescriber(None, None, method, device=device), backend, builder, crops)
+
+
+def tracking_model(cfg: DictConfig) -> TrackingModel | None:
+    """The model of a tracker config (``conf/tracker/default.yaml``): the checkpoint's, the untrained one, or None
+    for ``method=iou``.
+
+    Raises:
+        ValueError: A method that needs a checkpoint without one, or a crop method without crop embeddings.
+    """
+    if cfg.method == "iou":
+        return None
+    features = cfg.get("features")
+    if cfg.checkpoint:
+        model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16, features)
+        if cfg.method in CROP_KEYS and model.crops is None:
+            raise ValueError(f"method={cfg.method}: checkpoint={cfg.checkpoint}'s features have no crop embeddings")
+        return model
+    if cfg.method in MODEL_METHODS:
+        raise ValueError(f"method={cfg.method} needs checkpoint=<a trained checkpoint>")
+    return untrained_model(features, cfg.get("graph"), cfg.method, cfg.device)
 
 
 def tracker_maker(cfg: DictConfig) -> Callable[[], Tracker]:
-    """Fresh trackers (one per video) of a config's ``checkpoint``, ``method``, ``threshold``, ``iou_weight``,
-    ``window``, ``min_keypoints``, ``device`` and ``bf16`` (``conf/tracker/default.yaml``); the checkpoint is read
-    once, here (``method=iou`` reads none).
+    """Fresh trackers (one per video) of a config's ``checkpoint`` (or ``features``), ``method``, ``association``,
+    ``window``, ``min_keypoints``, ``device`` and ``bf16``; the checkpoint is read once, here.
 
     Raises:
-        ValueError: A method other than ``iou`` without a checkpoint.
+        ValueError: As `tracking_model`.
     """
-    if cfg.method == "iou":
-        return functools.partial(Tracker, None, None, None, method="iou", threshold=cfg.threshold)
-    if not cfg.checkpoint:
-        raise ValueError(f"method={cfg.method} needs checkpoint=<a trained checkpoint>")
-    model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16)
+    association = instantiate(cfg.association)
+    model = tracking_model(cfg)
+    if model is None:
+        return functools.partial(Tracker, None, None, None, method="iou", association=association)
     return functools.partial(
         Tracker,
         model.describer,
         model.backend,
         model.builder,
         method=cfg.method,
-        threshold=cfg.threshold,
-        iou_weight=cfg.iou_weight,
+        association=association,
         min_keypoints=cfg.min_keypoints,
+        crops=model.crops,
     )
 
 

@@ -1,121 +1,242 @@
 """Global object tracking: class-agnostic instance masks per frame in, object identities across the video out.
 
-Per frame: keypoints (the checkpoint's backend), one graph per object, one batched frame-model pass for all of
-them, the similarity of each object's one-frame descriptor to every known object's streaming descriptor, and the
-Hungarian assignment (`scipy.optimize.linear_sum_assignment`, both its row and column indices). An object whose
-best assignment scores below ``threshold`` starts a new identity. Known objects that leave stay in memory and are
-re-identified when they come back. Optional gating adds the mask IoU with the object's last mask to the score
-(``iou_weight``); ``method="iou"`` is the classic baseline that uses the IoU alone.
+The association of the trackers people use (SORT, DeepSORT, ByteTrack, BoT-SORT), on this package's descriptors.
 
-Objects with fewer than ``min_keypoints`` keypoints have no graph: they are matched by IoU when IoU takes part
-(``iou_weight > 0`` or ``method="iou"``) and are otherwise left untracked (id 0) in that frame, and counted.
+Track states (`TrackStatus`). A new track is *tentative* until it has been seen in ``min_hits`` consecutive frames,
+then *active* with an identity; a tentative track that misses a frame is dropped and leaves no identity (its masks
+get id 0 while it is tentative). An active track not seen in a frame is *lost*; lost for more than ``max_age``
+frames it goes to the *memory*, where it stays for re-identification (a track is never forgotten). Active and lost
+tracks carry SORT's Kalman filter on their box (`BoxKalman`); a track found again in the memory starts a new one.
+
+Each frame, three steps, each a `gated_assignment` over its candidate pairs only (a pair beyond a gate never
+competes with one within):
+
+1. the tracks seen in the previous frame (active and tentative) against the frame's masks, by the fused score
+   ``iou_weight * overlap + (1 - iou_weight) * cosine``; ``overlap`` is the IoU with the track's predicted mask
+   (its last mask moved by the filter's predicted motion, ``overlap="mask"``) or predicted box (``"box"``),
+   ``cosine`` that of the mask's one-frame descriptor with the track's streaming descriptor; a pair is a
+   candidate where ``overlap >= iou_gate`` and ``cosine >= cosine_gate``;
+2. re-identification of the masks left by the other tracks with an identity: first by descriptor alone (the
+   mask's one-frame descriptor against the track's stored one), lost tracks first, then the memory, a candidate
+   where ``cosine >= reid_threshold`` (gain: the cosine above it); then by the overlap with their last masks
+   (or boxes), scored and gated as in step 1 (what IoU-only association does for an object that was away);
+3. every mask still left starts a track.
+
+``method`` picks the descriptor (`StreamingDescriber`): ``temporal``, ``single_frame``, ``mean_of_frames``,
+``floor``, ``crop``, ``crop_masked``; ``method="iou"`` uses none, so its steps 1 and 2 are by the overlap alone:
+the classic mask-IoU association, which compares each mask with the last mask of every object it has seen. A mask
+whose observation lacks what the method describes (fewer than ``min_keypoints`` keypoints for a graph) can continue
+a track in step 1 by its overlap alone, is not re-identified and starts no track: it stays untracked (id 0), counted.
+
+Cost per frame: step 1 compares the frame's masks with the tracks in view in the last frame, inside the overlap of
+their boxes; step 2 is one product of the masks' descriptors with the other tracks' stored descriptors (kept
+stacked, rebuilt only when a track joins or leaves them), a box test against their last boxes (vectorised; masks
+are intersected only where boxes overlap), and solves over the pairs that pass the gates. Tracks keep their last
+mask as a box crop (`BoxMask`), not a frame. `benchmarks/track.py` measures the cost at 1, 100 and 1,000
+identities.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
+import enum
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from scipy.optimize import linear_sum_assignment
 
+from airobject_pyg.data.images import read_image
+from airobject_pyg.data.tracks import frame_graph
 from airobject_pyg.features.base import KeypointBackend
-from airobject_pyg.features.cache import object_points
-from airobject_pyg.graphs import ObjectGraphBuilder, mask_box
-from airobject_pyg.tracking.streaming import FrameObservation, ObjectState, StreamingDescriber
+from airobject_pyg.features.cache import ObjectPoints, embed_objects, object_points
+from airobject_pyg.features.crops import CropEmbedder
+from airobject_pyg.graphs import ObjectGraphBuilder
+from airobject_pyg.tracking.association import gated_assignment
+from airobject_pyg.tracking.kalman import BoxKalman
+from airobject_pyg.tracking.regions import BoxMask, as_box_mask, box_iou, mask_iou
+from airobject_pyg.tracking.streaming import METHODS, FrameObservation, ObjectState, StreamingDescriber
 
-TRACK_METHODS = ("temporal", "single_frame", "mean_of_frames", "floor", "iou")
+TRACK_METHODS = (*METHODS, "iou")
+OVERLAPS = ("mask", "box")
 
 
-def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
-    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
-    return None if rows.size == 0 else (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
+class TrackStatus(enum.Enum):
+    """Where a track is in its life (see the module docstring)."""
+
+    TENTATIVE = "tentative"
+    ACTIVE = "active"
+    LOST = "lost"
+    MEMORY = "memory"
 
 
-def mask_iou(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
-    """IoU of every mask of ``a`` with every mask of ``b``: ``[len(a), len(b)]`` (0 between masks of other sizes).
+def _in_range(name: str, value, low: float, high: float, integer: bool = False) -> None:
+    kinds = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kinds) or not low <= value <= high:
+        kind = "an integer" if integer else "a number"
+        raise ValueError(f"{name} must be {kind} in [{low}, {high}], got {value!r}")
 
-    Only pairs whose boxes overlap are intersected, inside the overlap of the boxes: the cost follows the objects'
-    sizes, not the frame's.
+
+@dataclass(frozen=True)
+class Association:
+    """The association's settings (see the module docstring), each a config value (``conf/tracker/default.yaml``).
+
+    Attributes:
+        overlap: ``"mask"`` (IoU with the predicted mask) or ``"box"`` (with the predicted box).
+        iou_gate: Smallest overlap of a step-1 candidate, in (0, 1].
+        cosine_gate: Smallest cosine of a step-1 candidate, in [-1, 1] (-1: no appearance gate).
+        iou_weight: The overlap's weight in the step-1 score, in [0, 1].
+        reid_threshold: Smallest cosine of a step-2 candidate (re-identification), in [-1, 1].
+        max_age: Frames a lost track keeps its motion model and its priority before it goes to the memory, >= 0.
+        min_hits: Consecutive frames a new track needs to be given an identity, >= 1.
     """
-    out = np.zeros((len(a), len(b)))
-    boxes_a, boxes_b = [_box(m) for m in a], [_box(m) for m in b]
-    area_a, area_b = [int(m.sum()) for m in a], [int(m.sum()) for m in b]
-    for i, (ma, ba) in enumerate(zip(a, boxes_a)):
-        for j, (mb, bb) in enumerate(zip(b, boxes_b)):
-            if ba is None or bb is None or ma.shape != mb.shape:  # empty, or another video's size: no overlap
-                continue
-            y0, y1, x0, x1 = max(ba[0], bb[0]), min(ba[1], bb[1]), max(ba[2], bb[2]), min(ba[3], bb[3])
-            if y0 >= y1 or x0 >= x1:
-                continue
-            inter = int(np.count_nonzero(ma[y0:y1, x0:x1] & mb[y0:y1, x0:x1]))
-            out[i, j] = inter / (area_a[i] + area_b[j] - inter)
-    return out
+
+    overlap: str = "mask"
+    iou_gate: float = 0.3
+    cosine_gate: float = 0.0
+    iou_weight: float = 0.5
+    reid_threshold: float = 0.8
+    max_age: int = 30
+    min_hits: int = 1
+
+    def __post_init__(self) -> None:
+        if self.overlap not in OVERLAPS:
+            raise ValueError(f"overlap must be one of {OVERLAPS}, got {self.overlap!r}")
+        _in_range("iou_gate", self.iou_gate, 0.0, 1.0)
+        if self.iou_gate == 0:
+            raise ValueError("iou_gate must be > 0 (a pair that does not overlap is no continuation), got 0")
+        _in_range("cosine_gate", self.cosine_gate, -1.0, 1.0)
+        _in_range("iou_weight", self.iou_weight, 0.0, 1.0)
+        _in_range("reid_threshold", self.reid_threshold, -1.0, 1.0)
+        _in_range("max_age", self.max_age, 0, 10**9, integer=True)
+        _in_range("min_hits", self.min_hits, 1, 10**9, integer=True)
 
 
 @dataclass
-class TrackedObject:
-    """A known object: its identity, streaming state and history.
+class Track:
+    """One track: its identity, status, descriptor state, motion model and history.
 
     Attributes:
-        id: Its identity (1, 2, ...).
+        id: Its identity (1, 2, ...); 0 while it is tentative.
+        status: Its `TrackStatus`.
         state: The streaming descriptor state (`ObjectState`).
-        frames: The frames it was seen in.
-        boxes: Its mask box ``(x0, y0, x1, y1)`` in each of those frames.
-        scores: The assignment score that matched it in each frame (None when it was created there).
-        last_mask: Its mask in the last frame it was seen in.
+        kalman: The Kalman filter on its box (None in the memory).
+        mask: Its mask in the last frame it was seen in.
+        hits: Frames it was seen in.
+        missed: Frames since it was last seen.
+        frames: The frames it was seen in after it got its identity.
+        boxes: Its mask box ``(x0, y0, x1, y1)`` (inclusive extents, `airobject_pyg.graphs.mask_box`) in each.
+        scores: The score that matched it in each (None where it was created or confirmed).
     """
 
     id: int
+    status: TrackStatus
+    mask: BoxMask
+    kalman: BoxKalman | None
     state: ObjectState = field(default_factory=ObjectState)
+    hits: int = 1
+    missed: int = 0
     frames: list[int] = field(default_factory=list)
     boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
     scores: list[float | None] = field(default_factory=list)
-    last_mask: np.ndarray | None = None
     descriptor: torch.Tensor | None = None  # cached; None after the state changes
+    predicted: BoxMask | None = None  # this frame's predicted mask (step 1)
+    predicted_box: tuple[float, float, float, float] | None = None
 
-    def record(self, t: int, mask: np.ndarray, score: float | None) -> None:
+    def record(self, t: int, score: float | None) -> None:
+        m = self.mask
         self.frames.append(t)
-        self.boxes.append(mask_box(mask))
+        self.boxes.append((float(m.x0), float(m.y0), float(m.x1 - 1), float(m.y1 - 1)))
         self.scores.append(score)
-        self.last_mask = mask
 
 
 @dataclass
 class TrackerStats:
-    """What the tracker did: frames, object-frames, identities made, object-frames left untracked (no graph)."""
+    """What the tracker did: frames, object-frames, identities made, object-frames left untracked (no descriptor
+    and no overlap), object-frames of tentative tracks (id 0), tracks dropped before they were confirmed, and
+    re-identifications (step 2)."""
 
     frames: int = 0
     object_frames: int = 0
     identities: int = 0
     untracked: int = 0
+    tentative: int = 0
+    dropped: int = 0
+    reidentified: int = 0
+
+
+def observe_points(
+    describer: StreamingDescriber,
+    builder: ObjectGraphBuilder,
+    frames: list[dict[int, ObjectPoints]],
+    min_keypoints: int,
+    chunk: int = 512,
+) -> list[dict[int, FrameObservation]]:
+    """The observations of objects given their keypoints (and crop embeddings), frames batched together.
+
+    The graphs are those the training tracks hold (`airobject_pyg.data.tracks.frame_graph`), so an object is
+    observed while tracking as it was in training; an object without a graph but with crop embeddings is observed
+    from those alone. The graphs are kept only where the describer needs them (`StreamingDescriber.keeps_graphs`).
+
+    Args:
+        describer: Runs the frame model (one pass per ``chunk`` graphs).
+        builder: The graph builder.
+        frames: Per frame, object key -> its points (`airobject_pyg.features.cache.object_points`, or a
+            `FeatureCache` video's frames).
+        min_keypoints: Fewer keypoints give no graph.
+        chunk: Graphs per frame-model pass.
+
+    Returns:
+        Per frame, object key -> observation, for the objects that have a graph or crop embeddings.
+    """
+    out: list[dict[int, FrameObservation]] = [{} for _ in frames]
+    pending: list[tuple[int, int]] = []
+    graphs = []
+
+    def flush() -> None:
+        for (t, key), obs in zip(pending, describer.observe(graphs)):
+            out[t][key] = obs if describer.keeps_graphs else dataclasses.replace(obs, graph=None)
+        pending.clear()
+        graphs.clear()
+
+    for t, points in enumerate(frames):
+        for key, p in points.items():
+            graph = frame_graph(p, builder, min_keypoints)
+            if graph is not None:
+                pending.append((t, key))
+                graphs.append(graph)
+                if len(graphs) >= chunk:
+                    flush()
+            elif p.embeddings:
+                out[t][key] = describer.observe_embeddings(p.embeddings)
+    flush()
+    return out
 
 
 class Tracker:
     """Assigns identities to the instance masks of each frame (see the module docstring).
 
     Args:
-        describer: Streaming descriptors of the trained model (`StreamingDescriber`); None for ``method="iou"``.
-        backend: The keypoint backend the model was trained on.
-        builder: The object graph builder it was trained with.
-        method: ``"temporal"``, ``"single_frame"``, ``"mean_of_frames"``, ``"floor"`` (the describer's method is
-            set to it) or
-            ``"iou"`` (mask IoU with each object's last mask only).
-        threshold: Smallest assignment score that continues an identity; below it a new identity starts.
-        iou_weight: Gating: the score is ``(1 - iou_weight) * cosine + iou_weight * IoU``.
-        min_keypoints: Objects with fewer keypoints have no graph (see the module docstring).
+        describer: Streaming descriptors (`StreamingDescriber`); None for ``method="iou"``.
+        backend: The keypoint backend the descriptors are made of (None for ``method="iou"``).
+        builder: The object graph builder.
+        method: The descriptor, one of `TRACK_METHODS` (the describer's method is set to it).
+        association: The settings (`Association`).
+        min_keypoints: Objects with fewer keypoints have no graph.
+        crops: The crop embedder the descriptors need (the crop methods, and models trained with crop embeddings;
+            the features config's ``crops``), or None.
     """
 
     def __init__(
         self,
         describer: StreamingDescriber | None,
-        backend: KeypointBackend,
-        builder: ObjectGraphBuilder,
+        backend: KeypointBackend | None,
+        builder: ObjectGraphBuilder | None,
         method: str = "temporal",
-        threshold: float = 0.7,
-        iou_weight: float = 0.0,
+        association: Association | None = None,
         min_keypoints: int = 3,
+        crops: CropEmbedder | None = None,
     ) -> None:
         if method not in TRACK_METHODS:
             raise ValueError(f"method must be one of {TRACK_METHODS}, got {method!r}")
@@ -124,114 +245,288 @@ class Tracker:
                 raise ValueError(f"method {method!r} needs a StreamingDescriber")
             describer = copy.copy(describer)  # the networks are shared; the method is this tracker's
             describer.method = method
-        if not 0.0 <= iou_weight <= 1.0:
-            raise ValueError(f"iou_weight must be in [0, 1], got {iou_weight}")
-        self.describer, self.backend, self.builder = describer, backend, builder
-        self.method, self.threshold, self.iou_weight = method, float(threshold), float(iou_weight)
+        if isinstance(min_keypoints, bool) or not isinstance(min_keypoints, int) or min_keypoints < 1:
+            raise ValueError(f"min_keypoints must be an integer >= 1, got {min_keypoints!r}")
+        self.describer, self.backend, self.builder, self.crops = describer, backend, builder, crops
+        self.method = method
+        self.settings = association if association is not None else Association()
         self.min_keypoints = min_keypoints
-        self.objects: list[TrackedObject] = []
+        self.tracks: list[Track] = []  # every track with an identity, in the order of their ids
+        self.tentative: list[Track] = []
         self.stats = TrackerStats()
         self._t = 0
+        self._gallery: tuple[tuple[int, ...], torch.Tensor | None] = ((), None)
 
-    def _descriptors(self, objects: list[TrackedObject]) -> torch.Tensor:
-        stale = [o for o in objects if o.descriptor is None]
-        if stale:
-            for o, d in zip(stale, self.describer.describe([o.state for o in stale])):
-                o.descriptor = d
-        return torch.stack([o.descriptor for o in objects])
+    @property
+    def objects(self) -> list[Track]:
+        """The tracks with an identity (in id order)."""
+        return self.tracks
 
-    def _scores(self, observations: list[FrameObservation | None], masks: list[np.ndarray]) -> np.ndarray:
-        """Assignment scores ``[objects in the frame, known objects]``; -inf where a pair cannot be made."""
-        known = self.objects
-        scores = np.full((len(masks), len(known)), -np.inf)
-        if not known:
-            return scores
-        iou = mask_iou(masks, [o.last_mask for o in known])
-        if self.method == "iou":
-            return iou
-        with_graph = [i for i, o in enumerate(observations) if o is not None]
-        if with_graph:
-            queries = []
-            for i in with_graph:
-                state = ObjectState()
-                state.add(observations[i], self.describer.window)
-                queries.append(state)
-            cosine = (self.describer.describe(queries) @ self._descriptors(known).T).cpu().numpy()
-            scores[with_graph] = (1 - self.iou_weight) * cosine + self.iou_weight * iou[with_graph]
-        if self.iou_weight > 0:
-            no_graph = [i for i, o in enumerate(observations) if o is None]
-            scores[no_graph] = iou[no_graph]
-        return scores
+    # --- observations ----------------------------------------------------------------------------------------
 
-    def step(self, image: np.ndarray, masks: list[np.ndarray]) -> list[int]:
-        """Identities of one frame's instance masks (ids are meaningless from frame to frame on input).
+    def read(self, path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
+        """A frame decoded as the feature cache decodes it for training: the image the backend reads (grey, or
+        BGR for a colour backend) and the BGR frame for the crop embedder (None without one)."""
+        colour_backend = self.backend is not None and self.backend.color
+        image = read_image(path, color=colour_backend)
+        if self.crops is None or self.method == "iou":
+            return image, None
+        return image, image if colour_backend else read_image(path, color=True)
+
+    def observe(
+        self, image: np.ndarray, masks: list[np.ndarray], colour: np.ndarray | None = None
+    ) -> list[FrameObservation | None]:
+        """Each mask's `FrameObservation` (None for an empty mask, a mask without a graph or crop embedding, and
+        for ``method="iou"``): what `step` computes before the assignment; it does not depend on the tracker's
+        state.
 
         Args:
-            image: The frame, grey uint8 ``[H, W]``.
+            image: The frame as the backend reads it: grey uint8 ``[H, W]``, BGR ``[H, W, 3]`` for a colour
+                backend (`read` decodes both as training did).
             masks: Its instance masks, boolean ``[H, W]`` each.
-
-        Returns:
-            One identity per mask, in order: a known object's id, a new id, or 0 for an untracked mask.
+            colour: The BGR frame for the crop embedder (needed with one, unless ``image`` is BGR).
         """
-        masks = [np.asarray(m, dtype=bool) for m in masks]
-        return self.assign(masks, self.observe(image, masks))
-
-    def observe(self, image: np.ndarray, masks: list[np.ndarray]) -> list[FrameObservation | None]:
-        """Each mask's `FrameObservation` (None for masks with too few keypoints, and for ``method="iou"``): what
-        `step` computes before the assignment; it does not depend on the tracker's state."""
         for m in masks:
-            if m.shape != image.shape:
-                raise ValueError(f"a mask is {m.shape}, the image {image.shape}")
+            if np.shape(m) != image.shape[:2]:
+                raise ValueError(f"a mask is {np.shape(m)}, the image {image.shape[:2]}")
         observations: list[FrameObservation | None] = [None] * len(masks)
         if self.method == "iou" or not masks:
             return observations
         keypoints, descriptors = self.backend(image)
-        points = object_points(keypoints, descriptors, dict(enumerate(masks)))
-        graphs = {}
-        for i, p in points.items():
-            if len(p) >= self.min_keypoints:
-                graph = self.builder.from_points(p.keypoints, p.descriptors, p.box)
-                if graph is not None:
-                    graphs[i] = graph
-        for i, obs in zip(graphs, self.describer.observe(list(graphs.values()))):
+        by_index = {i: np.asarray(m, dtype=bool) for i, m in enumerate(masks)}
+        points = object_points(keypoints, descriptors, by_index)
+        if self.crops is not None and points:
+            colour = image if colour is None and image.ndim == 3 else colour
+            if colour is None:
+                raise ValueError("the crop embedder needs the BGR frame: pass colour=<BGR [H, W, 3]> (Tracker.read)")
+            points = embed_objects(self.crops, colour, points, by_index)
+        (found,) = observe_points(self.describer, self.builder, [points], self.min_keypoints)
+        for i, obs in found.items():
             observations[i] = obs
         return observations
 
-    def assign(self, masks: list[np.ndarray], observations: list[FrameObservation | None]) -> list[int]:
-        """The identities of a frame's masks given their observations (`observe`); updates the known objects."""
-        if self.method == "iou":  # the baseline reads no descriptors, whatever it is given
-            observations = [None] * len(masks)
+    def step(self, image: np.ndarray, masks: list[np.ndarray], colour: np.ndarray | None = None) -> list[int]:
+        """Identities of one frame's instance masks (ids are meaningless from frame to frame on input): `observe`
+        then `assign`.
+
+        Returns:
+            One identity per mask, in order: a known object's id, a new id, or 0 (untracked, or tentative).
+        """
+        return self.assign(masks, self.observe(image, masks, colour))
+
+    # --- association -----------------------------------------------------------------------------------------
+
+    def _describe(self, tracks: list[Track]) -> torch.Tensor:
+        stale = [o for o in tracks if o.descriptor is None]
+        if stale:
+            for o, d in zip(stale, self.describer.describe([o.state for o in stale])):
+                o.descriptor = d
+        return torch.stack([o.descriptor for o in tracks])
+
+    def _queries(self, observations: list[FrameObservation | None], usable: list[bool]) -> torch.Tensor | None:
+        """The one-frame descriptors of the usable masks ``[masks, D]`` (rows of the others are unused), or None."""
+        rows = [i for i, ok in enumerate(usable) if ok]
+        if not rows or self.method == "iou":
+            return None
+        states = []
+        for i in rows:
+            state = ObjectState()
+            state.add(observations[i], self.describer.window)
+            states.append(state)
+        described = self.describer.describe(states)
+        out = described.new_zeros((len(observations), described.shape[1]))
+        out[rows] = described
+        return out
+
+    def _predict(self, track: Track) -> None:
+        """Advance a track's filter one frame; its predicted box and mask for step 1."""
+        if track.kalman is None:
+            return
+        box = track.kalman.predict()
+        track.predicted_box = box
+        m = track.mask  # the last mask, placed at the predicted centre
+        dx = round((box[0] + box[2] - m.x0 - m.x1) / 2)
+        dy = round((box[1] + box[3] - m.y0 - m.y1) / 2)
+        track.predicted = track.mask.shifted(dx, dy) if (dx, dy) != (0, 0) else track.mask
+
+    def _overlap(self, masks: list[BoxMask], tracks: list[Track]) -> np.ndarray:
+        if self.settings.overlap == "box":
+            return box_iou(np.array([m.box for m in masks]), np.array([t.predicted_box for t in tracks]))
+        return mask_iou(masks, [t.predicted for t in tracks])
+
+    def _gallery_of(self, tracks: list[Track]) -> torch.Tensor:
+        """The stacked descriptors of tracks whose states do not change while they are unseen (lost, memory)."""
+        ids = tuple(t.id for t in tracks)
+        if self._gallery[0] != ids:
+            self._gallery = (ids, self._describe(tracks))
+        return self._gallery[1]
+
+    def assign(self, masks: list[np.ndarray | BoxMask], observations: list[FrameObservation | None]) -> list[int]:
+        """The identities of a frame's masks given their observations (`observe`); updates the tracks.
+
+        Args:
+            masks: The frame's masks, boolean ``[H, W]`` or `BoxMask`.
+            observations: One per mask (None where there is none).
+
+        Returns:
+            As `step`.
+        """
+        if len(masks) != len(observations):
+            raise ValueError(f"assign: {len(masks)} masks but {len(observations)} observations")
+        masks = [as_box_mask(m) for m in masks]
         t = self._t
         self._t += 1
         self.stats.frames += 1
         self.stats.object_frames += len(masks)
-        scores = self._scores(observations, masks)
+        if self.method == "iou":
+            usable = [True] * len(masks)
+        else:
+            usable = [self.describer.usable(o) and m.area > 0 for o, m in zip(observations, masks)]
+        for track in self.tracks + self.tentative:
+            self._predict(track)
+        matched: dict[int, tuple[Track, float]] = {}
+        queries = self._queries(observations, usable)
+
+        # 1. the tracks seen in the last frame, by the fused, gated score with their predicted masks.
+        recent = [k for k in self.tracks if k.status is TrackStatus.ACTIVE] + self.tentative
+        self._match(recent, masks, queries, usable, matched, predicted=True)
+
+        # 2. re-identification by descriptor alone: lost tracks (and those of step 1 left unmatched), then the
+        # memory; then by the overlap with their last masks (the IoU baseline's memory), gated as in step 1.
+        if queries is not None:
+            for status in (TrackStatus.LOST, TrackStatus.MEMORY):
+                self._reidentify(status, masks, queries, usable, matched)
+        taken = {id(k) for k, _ in matched.values()}
+        unseen = [k for k in self.tracks if id(k) not in taken]
+        self.stats.reidentified += self._match(unseen, masks, queries, usable, matched, predicted=False)
+
+        # Updates: matched tracks, new tracks, and the tracks not seen.
         ids = [0] * len(masks)
-        if scores.size:
-            finite = np.where(np.isfinite(scores), scores, -1e9)
-            rows, cols = linear_sum_assignment(finite, maximize=True)
-            for r, c in zip(rows, cols):
-                if finite[r, c] >= self.threshold:
-                    self._continue(self.objects[c], t, masks[r], observations[r], float(finite[r, c]))
-                    ids[r] = self.objects[c].id
+        seen = set()
+        for i, (track, score) in matched.items():
+            self._continue(track, t, masks[i], observations[i] if usable[i] else None, score)
+            seen.add(id(track))
+            ids[i] = track.id
+            self.stats.tentative += track.id == 0
         for i, mask in enumerate(masks):
-            if ids[i]:
+            if i in matched:
                 continue
-            if observations[i] is None and self.method != "iou":
+            if not usable[i]:
                 self.stats.untracked += 1
                 continue
-            obj = TrackedObject(id=len(self.objects) + 1)
-            self.objects.append(obj)
-            self.stats.identities += 1
-            self._continue(obj, t, mask, observations[i], None)
-            ids[i] = obj.id
+            track = Track(0, TrackStatus.TENTATIVE, mask, BoxKalman(mask.box))
+            if self.method != "iou":
+                track.state.add(observations[i], self.describer.window)
+            self._confirm_if_due(track, t)
+            seen.add(id(track))
+            if track.id:
+                ids[i] = track.id
+            else:
+                self.tentative.append(track)
+                self.stats.tentative += 1
+        self._age(seen)
         return ids
 
-    def _continue(self, obj: TrackedObject, t: int, mask: np.ndarray, obs: FrameObservation | None, score) -> None:
-        obj.record(t, mask, score)
+    def _match(
+        self,
+        tracks: list[Track],
+        masks: list[BoxMask],
+        queries: torch.Tensor | None,
+        usable: list[bool],
+        matched: dict[int, tuple[Track, float]],
+        predicted: bool,
+    ) -> int:
+        """Steps 1 and the last of 2: the masks not matched yet against ``tracks`` by the overlap with their
+        predicted (or last) masks or boxes and, where both sides have descriptors, the fused score gated by the
+        cosine; adds the matches, returns their number."""
+        rows = [i for i, m in enumerate(masks) if i not in matched and m.area]
+        if not tracks or not rows:
+            return 0
+        s = self.settings
+        if s.overlap == "box":
+            boxes = [k.predicted_box if predicted else k.mask.box for k in tracks]
+            overlap = box_iou(np.array([masks[i].box for i in rows]), np.array(boxes))
+        else:
+            overlap = mask_iou([masks[i] for i in rows], [k.predicted if predicted else k.mask for k in tracks])
+        candidates = overlap >= s.iou_gate
+        score = overlap
+        described = [r for r, i in enumerate(rows) if usable[i]]
+        cols = np.flatnonzero(candidates[described].any(0)) if described else []
+        if queries is not None and len(cols):
+            cosine = np.full(overlap.shape, np.nan)
+            block = queries[[rows[r] for r in described]] @ self._describe([tracks[c] for c in cols]).T
+            cosine[np.ix_(described, cols)] = block.cpu().numpy()
+            known = ~np.isnan(cosine)
+            candidates &= ~known | (cosine >= s.cosine_gate)
+            score = np.where(known, s.iou_weight * overlap + (1 - s.iou_weight) * np.nan_to_num(cosine), overlap)
+        pairs = gated_assignment(score, candidates)
+        for r, c in pairs:
+            matched[rows[r]] = (tracks[c], float(score[r, c]))
+        return len(pairs)
+
+    def _reidentify(
+        self,
+        status: TrackStatus,
+        masks: list[BoxMask],
+        queries: torch.Tensor,
+        usable: list[bool],
+        matched: dict[int, tuple[Track, float]],
+    ) -> None:
+        """Step 2 by descriptor alone, against the lost tracks (and those of step 1 left unmatched) or the memory."""
+        taken = {id(k) for k, _ in matched.values()}
+        if status is TrackStatus.LOST:
+            pool = [k for k in self.tracks if k.status in (TrackStatus.ACTIVE, TrackStatus.LOST) and id(k) not in taken]
+        else:
+            pool = [k for k in self.tracks if k.status is TrackStatus.MEMORY]
+        rows = [i for i in range(len(masks)) if usable[i] and i not in matched and masks[i].area]
+        if not pool or not rows:
+            return
+        gallery = self._gallery_of(pool) if status is TrackStatus.MEMORY else self._describe(pool)
+        score = (queries[rows] @ gallery.T).cpu().numpy()
+        threshold = self.settings.reid_threshold
+        for r, c in gated_assignment(score - threshold, score >= threshold):
+            matched[rows[r]] = (pool[c], float(score[r, c]))
+            self.stats.reidentified += 1
+
+    def _confirm_if_due(self, track: Track, t: int, score: float | None = None) -> None:
+        """Give a tentative track its identity once it has been seen in ``min_hits`` frames."""
+        if track.id == 0 and track.hits >= self.settings.min_hits:
+            self.stats.identities += 1
+            track.id = self.stats.identities
+            track.status = TrackStatus.ACTIVE
+            self.tracks.append(track)
+            track.record(t, score)
+
+    def _continue(self, track: Track, t: int, mask: BoxMask, obs: FrameObservation | None, score: float) -> None:
+        if track.status is TrackStatus.MEMORY:
+            track.kalman = BoxKalman(mask.box)
+        elif mask.area:
+            track.kalman.update(mask.box)
+        track.mask, track.missed = mask, 0
+        track.hits += 1
         if obs is not None:
-            obj.state.add(obs, self.describer.window)
-            obj.descriptor = None
+            track.state.add(obs, self.describer.window)
+            track.descriptor = None
+        if track.id:
+            track.status = TrackStatus.ACTIVE
+            track.record(t, score)
+        else:
+            self._confirm_if_due(track, t)
+            if track.id:
+                self.tentative.remove(track)
+
+    def _age(self, seen: set[int]) -> None:
+        """The tracks not seen this frame: tentative ones are dropped, active ones lost, old lost ones memorised."""
+        self.stats.dropped += sum(id(k) not in seen for k in self.tentative)
+        self.tentative = [k for k in self.tentative if id(k) in seen]
+        for track in self.tracks:
+            if id(track) in seen:
+                continue
+            track.missed += 1
+            if track.status is TrackStatus.ACTIVE:
+                track.status = TrackStatus.LOST
+            elif track.status is TrackStatus.LOST and track.missed > self.settings.max_age:
+                track.status, track.kalman = TrackStatus.MEMORY, None
 
     def summary(self) -> dict:
         """Per identity: frames, boxes, scores (what ``tracks.json`` holds)."""
@@ -243,5 +538,5 @@ class Tracker:
                 "first_seen": o.frames[0],
                 "last_seen": o.frames[-1],
             }
-            for o in self.objects
+            for o in self.tracks
         }

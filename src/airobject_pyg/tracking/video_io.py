@@ -5,9 +5,15 @@ A video is a folder of ``.jpg`` frames, played in natural order of their names (
 
 Input masks, one list of boolean instance masks per frame, ids ignored (they need not agree from frame to frame):
 - a folder of DAVIS-layout PNGs, ``<stem>.png`` per frame (palette: each non-zero index is one instance; grey:
-  the foreground is one instance), or instance-per-file PNGs ``<stem>_<k>.png`` / ``<stem>/<k>.png``;
+  the foreground is one instance; 16-bit, MOTSChallenge / KITTI-MOTS: each value but 0 and the ignore value 10000
+  is one instance), or instance-per-file PNGs ``<stem>_<k>.png`` / ``<stem>/<k>.png``;
 - a YouTube-VIS JSON (``masks=<file.json>`` with ``video=<name>`` inside its image root);
-- an ``.npz`` with ``masks`` ``[T, K, H, W]`` bool (an all-False slice is an absent instance).
+- an ``.npz`` with ``masks`` ``[T, K, H, W]`` bool (an all-False slice is an absent instance);
+- a MOTS txt (``frame id class height width rle``, `airobject_pyg.data.mots`; the ignore region left out) or a
+  MOTChallenge ``det.txt`` / ``gt.txt`` (CSV boxes, each a rectangle mask, the nearer box in front:
+  `airobject_pyg.data.mot`); a line's frame is the number in the frame image's name (``000001.jpg`` is 1).
+
+Output, beside the id PNGs: the run's MOTS txt (`mots_lines`), what TrackEval's MOTSChallenge scripts read.
 
 `open_video` checks a video and its masks against each other before any work: every frame reads (no truncated
 file) and has one size, no two frames share a name, every mask has its frame's size, no mask PNG names a frame the
@@ -35,6 +41,8 @@ from PIL import Image
 
 from airobject_pyg.data.davis import IMAGE_SUFFIXES, read_annotation
 from airobject_pyg.data.images import is_hidden, natural_key, truncation
+from airobject_pyg.data.mot import box_masks, mot_rows
+from airobject_pyg.data.mots import IGNORE, encode_rle, read_mots_png, read_mots_text
 from airobject_pyg.data.video import DatasetError
 from airobject_pyg.data.ytvis import YTVISDataset
 from airobject_pyg.io import atomic_path, atomic_write
@@ -92,6 +100,39 @@ def _instances(labels: np.ndarray) -> list[np.ndarray]:
     return [labels == i for i in np.unique(labels) if i != 0]
 
 
+def read_labels(path: Path) -> np.ndarray:
+    """A label-map PNG: DAVIS palette or grey (`read_annotation`), or 16-bit MOTS (`read_mots_png`: the ignore
+    region is background)."""
+    with Image.open(path) as image:
+        sixteen = image.mode in ("I;16", "I")
+    return read_mots_png(path) if sixteen else read_annotation(path)
+
+
+def _is_mot_csv(path: Path) -> bool:
+    """Whether a txt of masks is MOTChallenge's CSV of boxes (else the MOTS txt of RLE masks)."""
+    with path.open(encoding="ascii", errors="replace") as handle:
+        first = next((line for line in handle if line.strip()), "")
+    return "," in first
+
+
+def frame_number(path: Path, index: int) -> int:
+    """A frame's number in the MOT and MOTS txt files: the number of its name (``000001.jpg`` is 1), else its
+    position in the video."""
+    return int(path.stem) if path.stem.isdigit() else index
+
+
+def _text_masks(path: Path, frames: list[Path], size: tuple[int, int]) -> Iterator[list[np.ndarray]]:
+    if _is_mot_csv(path):
+        rows = mot_rows(path)
+        for t, frame in enumerate(frames):
+            boxes = [r[1] for r in rows.get(frame_number(frame, t), [])]
+            yield [m for m in box_masks(boxes, size) if m.any()]
+    else:
+        table = read_mots_text(path)
+        for t, frame in enumerate(frames):
+            yield [o.decode(path) for o in table.get(frame_number(frame, t), []) if o.id != IGNORE]
+
+
 def _png_layout(folder: Path, frames: list[Path]) -> tuple[dict[str, list[Path]], list[Path]]:
     """Per frame stem, its mask PNGs (``[<stem>.png]``, a label map, or its instance-per-file PNGs), and the PNGs
     that belong to no frame. The one rule by which masks are read and checked."""
@@ -116,7 +157,7 @@ def _png_masks(folder: Path, frames: list[Path]) -> Iterator[list[np.ndarray]]:
     for frame in frames:
         files = claimed[frame.stem]
         if files == [folder / f"{frame.stem}.png"]:
-            yield _instances(read_annotation(files[0]))
+            yield _instances(read_labels(files[0]))
         else:
             yield [read_annotation(p) > 0 for p in files]
 
@@ -128,9 +169,17 @@ def _ytvis_video(path: Path, frames: list[Path], video: str | None):
     return dataset.load(video)
 
 
-def read_masks(masks: str | os.PathLike, frames: list[Path], video: str | None = None) -> Iterator[list[np.ndarray]]:
+def read_masks(
+    masks: str | os.PathLike, frames: list[Path], video: str | None = None, size: tuple[int, int] | None = None
+) -> Iterator[list[np.ndarray]]:
     """Per frame (in the order of ``frames``), its instance masks (see the module docstring); a frame without a mask
     file has none (`open_video` counts those before any work).
+
+    Args:
+        masks: The masks' folder or file.
+        frames: The frame images.
+        video: The video's name in a YouTube-VIS JSON.
+        size: ``(H, W)`` of the frames (MOTChallenge boxes; read from the first frame when not given).
 
     Raises:
         DatasetError: The masks cannot be read, or their number of frames disagrees with the frames'.
@@ -138,6 +187,8 @@ def read_masks(masks: str | os.PathLike, frames: list[Path], video: str | None =
     path = Path(masks)
     if path.is_dir():
         yield from _png_masks(path, frames)
+    elif path.suffix == ".txt":
+        yield from _text_masks(path, frames, size or _image_size(frames[0], "frame"))
     elif path.suffix == ".npz":
         with np.load(path) as npz:
             if "masks" not in npz.files:
@@ -154,7 +205,7 @@ def read_masks(masks: str | os.PathLike, frames: list[Path], video: str | None =
         for frame in loaded.frames:
             yield list(frame.masks.values())
     else:
-        raise DatasetError(f"masks {path}: neither a folder of PNGs, an .npz nor a YouTube-VIS .json")
+        raise DatasetError(f"masks {path}: neither a folder of PNGs, an .npz, a YouTube-VIS .json nor a .txt")
 
 
 @dataclass(frozen=True)
@@ -180,7 +231,7 @@ class VideoInput:
 
     def __iter__(self) -> Iterator[tuple[Path, list[np.ndarray]]]:
         """``(frame image, its instance masks)`` per frame, in order."""
-        return zip(self.frames, read_masks(self.masks, self.frames, self.video.name), strict=True)
+        return zip(self.frames, read_masks(self.masks, self.frames, self.video.name, self.size), strict=True)
 
 
 def _image_size(path: Path, what: str) -> tuple[int, int]:
@@ -312,26 +363,81 @@ def open_video(video: str | os.PathLike, masks: str | os.PathLike, missing_masks
                 f"mask file {masks}: video {video.name!r} is {loaded.height}x{loaded.width} (HxW), its frames "
                 f"{size[0]}x{size[1]}"
             )
+    elif masks.suffix == ".txt":
+        _check_text_masks(masks, frames, size)
     else:
-        raise DatasetError(f"masks {masks}: neither a folder of PNGs, an .npz nor a YouTube-VIS .json")
+        raise DatasetError(f"masks {masks}: neither a folder of PNGs, an .npz, a YouTube-VIS .json nor a .txt")
     return VideoInput(video, masks, frames, size, unmasked)
 
 
-def write_ids(path: Path, masks: list[np.ndarray], ids: list[int], shape: tuple[int, int]) -> None:
-    """One frame's identities as a PNG whose pixel value is the identity (0 = background or untracked): a DAVIS
-    palette PNG while every identity is at most `MAX_PALETTE_ID`, else a 16-bit grey PNG. `read_ids` reads both."""
+def _check_text_masks(path: Path, frames: list[Path], size: tuple[int, int]) -> None:
+    """A MOTS txt or MOTChallenge CSV: every line reads, names a frame of the video, and (MOTS) is of its size."""
+    numbers = {frame_number(f, t) for t, f in enumerate(frames)}
+    if _is_mot_csv(path):
+        table = mot_rows(path)
+    else:
+        table = read_mots_text(path)
+        for rows in table.values():
+            for row in rows:
+                if (row.height, row.width) != size:
+                    raise DatasetError(
+                        f"mask file {path}, line {row.line}: a {row.height}x{row.width} mask, but the frames of "
+                        f"{frames[0].parent} are {size[0]}x{size[1]} (HxW)"
+                    )
+    unknown = sorted(set(table) - numbers)
+    if unknown:
+        raise DatasetError(
+            f"mask file {path}: frame {unknown[0]} is not a frame of {frames[0].parent} ({len(frames)} frames, "
+            f"{frames[0].name} ... {frames[-1].name}); a line's frame is the number in the frame's name"
+        )
+
+
+def id_labels(masks: list[np.ndarray], ids: list[int], shape: tuple[int, int]) -> np.ndarray:
+    """One frame's identity map: pixel value = identity (0 = background or untracked; where masks overlap, the
+    later mask's), ``uint8`` while every identity is at most `MAX_PALETTE_ID`, else ``uint16``.
+
+    Raises:
+        ValueError: An identity above `MAX_ID`.
+    """
     largest = max(ids, default=0)
     if largest > MAX_ID:
         raise ValueError(f"identity {largest} does not fit a 16-bit PNG (at most {MAX_ID} identities)")
     labels = np.zeros(shape, np.uint8 if largest <= MAX_PALETTE_ID else np.uint16)
     for mask, i in zip(masks, ids):
         labels[mask] = i
+    return labels
+
+
+def mots_lines(number: int, labels: np.ndarray, class_id: int) -> list[str]:
+    """One frame's identities (`id_labels`) as MOTS txt lines ``frame id class height width rle``, one per
+    identity: disjoint masks, as TrackEval's MOTS reader requires."""
+    height, width = labels.shape
+    return [
+        f"{number} {int(i)} {class_id} {height} {width} {encode_rle(labels == i)}" for i in np.unique(labels) if i != 0
+    ]
+
+
+def write_ids(path: Path, masks: list[np.ndarray], ids: list[int], shape: tuple[int, int]) -> np.ndarray:
+    """One frame's identities as a PNG whose pixel value is the identity (0 = background or untracked): a DAVIS
+    palette PNG while every identity is at most `MAX_PALETTE_ID`, else a 16-bit grey PNG. `read_ids` reads both.
+
+    Returns:
+        The identity map written (`id_labels`).
+    """
+    labels = id_labels(masks, ids, shape)
     if labels.dtype == np.uint8:
         image = Image.fromarray(labels, mode="P")
         image.putpalette(PALETTE.flatten().tolist())
     else:
         image = Image.fromarray(labels)
     atomic_write(path, lambda f: image.save(f, format="PNG"))
+    return labels
+
+
+def write_text(path: Path, lines: list[str]) -> None:
+    """A text file of lines, written atomically."""
+    text = "".join(f"{line}\n" for line in lines)
+    atomic_write(path, lambda f: f.write(text.encode()))
 
 
 def read_ids(path: str | os.PathLike) -> np.ndarray:

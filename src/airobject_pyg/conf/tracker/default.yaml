@@ -1,23 +1,38 @@
 # @package _global_
 # The tracker's model and association settings, shared by `track` and `memory` (airobject_pyg.tracking.factory).
 
-# A stage-2 checkpoint (stage 1 for method=single_frame / mean_of_frames / floor; none for method=iou).
+# A stage-2 checkpoint (stage 1 for method=single_frame / mean_of_frames; none for the untrained methods, which
+# then take features=<a conf/features choice>, and for method=iou).
 checkpoint: null
-# temporal (streaming AirObject), single_frame (the 2D descriptor of each frame), mean_of_frames (3D baseline),
-# floor (the mean of the object's keypoint descriptors, untrained), iou (mask IoU with each object's last mask:
-# the classic baseline, no model; not for the memory).
+# The descriptor: temporal (streaming AirObject), single_frame (each frame's 2D descriptor), mean_of_frames (the
+# 3D baseline), floor (the mean of the object's keypoint descriptors, untrained), crop / crop_masked (the mean of
+# the object's box-crop / masked-crop embeddings from an ImageNet CNN, untrained; features with crops, e.g.
+# features=semantic), or iou (mask IoU alone: the classic baseline, no model; not for the memory).
 method: temporal
-# Smallest assignment score that continues an identity, in [-1, 1] (scores mix cosines and IoUs); below it a new
-# identity starts. The defaults (0.4 with iou_weight 0.5) are what track_eval chose on the DAVIS-2016 validation
-# videos (README, Tracking).
-threshold: 0.4
-# Gating, in [0, 1]: score = (1 - iou_weight) * cosine + iou_weight * mask IoU with the object's last mask.
-iou_weight: 0.5
 # Frames kept per object for temporal encoders that cannot stream exactly (all but the TCN); >= 1.
 window: 16
-# Objects with fewer keypoints have no graph (matched by IoU only when iou_weight > 0); >= 1.
+# Objects with fewer keypoints have no graph (they continue a track by overlap alone, start none); >= 1.
 min_keypoints: 3
 # cpu, or cuda / cuda:<n> where a GPU is present.
 device: cpu
 # bf16 autocast for the frame model (CPUs with AMX, GPUs); the object states stay float32.
 bf16: false
+# The association (airobject_pyg.tracking.tracker: the tracks seen last frame by a fused, gated score of overlap
+# and cosine; then lost tracks and the memory by descriptor alone; then new tracks). The values are those
+# track_eval chose for method=crop_masked on mots_0005 (README, Tracking).
+association:
+  _target_: airobject_pyg.tracking.Association
+  # Overlap with a track's predicted mask (mask: its last mask moved by its Kalman filter) or box (box).
+  overlap: mask
+  # Step 1 (tracks seen last frame): a pair is a candidate where overlap >= iou_gate (in (0, 1]) and
+  # cosine >= cosine_gate (in [-1, 1]); score = iou_weight * overlap + (1 - iou_weight) * cosine.
+  iou_gate: 0.3
+  cosine_gate: 0.0
+  iou_weight: 0.5
+  # Step 2 (re-identification, descriptor alone; method=iou: overlap with the last mask >= iou_gate): a pair is a
+  # candidate where cosine >= reid_threshold, in [-1, 1].
+  reid_threshold: 0.8
+  # Frames a lost track keeps its motion model and its priority before it goes to the memory; >= 0.
+  max_age: 30
+  # Consecutive frames a new track needs to get an identity (its masks are 0 until then); >= 1.
+  min_hits: 1

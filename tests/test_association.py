@@ -1,0 +1,215 @@
+"""The association (issue 17): gated assignment against a brute-force reference and the issue's example, gates that
+exclude, SORT's Kalman filter against hand-computed values, box-crop masks against full frames, and the track
+states (tentative, active, lost, memory)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from airobject_pyg.tracking import Association, BoxKalman, BoxMask, FrameObservation, Tracker, TrackStatus
+from airobject_pyg.tracking.association import gated_assignment
+from airobject_pyg.tracking.kalman import box_to_measurement, state_to_box
+from airobject_pyg.tracking.regions import box_iou, mask_iou
+
+
+class UnitDescriber:
+    """A stand-in describer: an object's descriptor is its last observed vector."""
+
+    window = 1
+    method = "single_frame"
+
+    def usable(self, obs):
+        return obs is not None and obs.descriptor is not None
+
+    def describe(self, states):
+        return torch.stack([s.last_descriptor for s in states])
+
+
+def obs(vector) -> FrameObservation:
+    return FrameObservation(None, count=1, descriptor=F.normalize(torch.tensor(vector).float(), dim=0))
+
+
+def box_mask(x0: int, y0: int = 2, size: int = 6, shape=(20, 60)) -> np.ndarray:
+    mask = np.zeros(shape, bool)
+    mask[y0 : y0 + size, x0 : x0 + size] = True
+    return mask
+
+
+def tracker(method="single_frame", **settings) -> Tracker:
+    describer = None if method == "iou" else UnitDescriber()
+    return Tracker(describer, None, None, method=method, association=Association(**settings))
+
+
+# --- gated assignment ------------------------------------------------------------------------------------------
+
+
+def best_total(gain: np.ndarray, candidates: np.ndarray) -> float:
+    """The slow reference: the largest summed gain over every one-to-one set of candidate pairs."""
+    n, m = gain.shape
+    best = 0.0
+    for k in range(min(n, m) + 1):
+        for rows in itertools.combinations(range(n), k):
+            for cols in itertools.permutations(range(m), k):
+                if all(candidates[r, c] for r, c in zip(rows, cols)):
+                    best = max(best, sum(gain[r, c] for r, c in zip(rows, cols)))
+    return best
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 4), st.integers(0, 4), st.integers(0, 10**6))
+def test_gated_assignment_finds_the_best_set_of_candidate_pairs(n, m, seed):
+    rng = np.random.default_rng(seed)
+    gain = rng.uniform(-0.5, 1.0, size=(n, m))
+    candidates = rng.random((n, m)) < 0.6
+    pairs = gated_assignment(gain, candidates)
+    assert all(candidates[r, c] for r, c in pairs)
+    assert len({r for r, _ in pairs}) == len(pairs) == len({c for _, c in pairs})
+    assert sum(gain[r, c] for r, c in pairs) == pytest.approx(best_total(gain, candidates))
+
+
+def test_a_pair_below_the_threshold_cannot_displace_a_confident_one():
+    # The issue's example: known objects 1 and 2; mask A at cosine 0.86 / 0.51, mask B at 0.60 / -0.30; 0.55.
+    cosine = np.array([[0.86, 0.51], [0.60, -0.30]])
+    assert gated_assignment(cosine - 0.55, cosine >= 0.55) == [(0, 0)]
+    known = tracker(reid_threshold=0.55)
+    assert known.assign([box_mask(0), box_mask(20)], [obs([1.0, 0, 0]), obs([0, 1.0, 0])]) == [1, 2]
+    known.assign([], [])  # both leave; they come back elsewhere, so step 2 (descriptors alone) decides
+    a = [0.86, 0.51, np.sqrt(1 - 0.86**2 - 0.51**2)]  # cosines 0.86 / 0.51 with objects 1 / 2
+    b = [0.60, -0.30, np.sqrt(1 - 0.60**2 - 0.30**2)]
+    assert known.assign([box_mask(40), box_mask(50)], [obs(a), obs(b)]) == [1, 3]
+
+
+def test_gates_exclude_pairs_beyond_them():
+    same = [obs([1.0, 0.0]), obs([1.0, 0.0])]
+    gated = tracker(iou_gate=0.3, cosine_gate=0.5, reid_threshold=1.0)
+    assert gated.assign([box_mask(0), box_mask(30)], same) == [1, 2]
+    # A 1-pixel shift keeps the overlap; the other track is beyond the IoU gate whatever its descriptor.
+    assert gated.assign([box_mask(31), box_mask(1)], same) == [2, 1]
+    # Overlapping, but beyond the cosine gate: not a continuation (and the threshold 1.0 blocks step 2).
+    assert gated.assign([box_mask(1)], [obs([0.0, 1.0])]) == [3]
+    iou = tracker("iou", iou_gate=0.5)
+    assert iou.assign([box_mask(0)], [None]) == [1]
+    assert iou.assign([box_mask(3)], [None]) == [2]  # IoU 18 / 54 < 0.5
+    with pytest.raises(ValueError, match="iou_gate must be > 0"):
+        Association(iou_gate=0)
+    with pytest.raises(ValueError, match=r"reid_threshold must be a number in \[-1.0, 1.0\], got 2"):
+        Association(reid_threshold=2)
+    with pytest.raises(ValueError, match="overlap must be one of"):
+        Association(overlap="centre")
+
+
+# --- the Kalman filter -------------------------------------------------------------------------------------------
+
+
+def test_the_kalman_filter_against_hand_computed_values():
+    box = (0.0, 0.0, 10.0, 20.0)  # centre (5, 10), area 200, aspect 0.5
+    np.testing.assert_allclose(box_to_measurement(box), [5, 10, 200, 0.5])
+    np.testing.assert_allclose(state_to_box(np.array([5, 10, 200, 0.5])), box)
+    kf = BoxKalman(box)
+    assert kf.predict() == pytest.approx(box)  # no velocity yet
+    # P after one prediction: u gets 10 (initial) + 10,000 (its velocity) + 1 (process noise).
+    assert kf.P[0, 0] == pytest.approx(10011) and kf.P[0, 4] == pytest.approx(10000)
+    assert kf.P[4, 4] == pytest.approx(10000.01)
+    kf.update((2.0, 0.0, 12.0, 20.0))  # moved 2 px right: innovation 2 on u, S = 10011 + 1 (measurement noise)
+    assert kf.x[0] == pytest.approx(5 + 2 * 10011 / 10012)
+    assert kf.x[4] == pytest.approx(2 * 10000 / 10012)
+    assert kf.x[1] == pytest.approx(10) and kf.x[5] == pytest.approx(0)
+    u, du = kf.x[0], kf.x[4]
+    predicted = kf.predict()
+    assert (predicted[0] + predicted[2]) / 2 == pytest.approx(u + du)
+    kf = BoxKalman((0.0, 0.0, 10.0, 20.0))  # a box moving 3 px a frame: the filter learns the velocity
+    for t in range(1, 30):
+        kf.predict()
+        kf.update((3.0 * t, 0.0, 3.0 * t + 10, 20.0))
+    assert kf.predict()[0] == pytest.approx(90, abs=0.5)
+
+
+def test_a_shrinking_box_stops_at_zero_area():
+    kf = BoxKalman((0.0, 0.0, 10.0, 10.0))
+    kf.x[6] = -500.0  # area velocity that would make the area negative
+    kf.predict()
+    assert kf.x[2] == pytest.approx(100)
+    with pytest.raises(ValueError, match="positive width and height"):
+        BoxKalman((0.0, 0.0, 0.0, 5.0))
+
+
+# --- box-crop masks ----------------------------------------------------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10**6))
+def test_box_masks_give_the_iou_of_full_frames(seed):
+    rng = np.random.default_rng(seed)
+    masks = [rng.random((12, 16)) < rng.uniform(0, 0.3) for _ in range(4)]
+    for m in masks:
+        m[: rng.integers(0, 12)] = False
+    boxed = [BoxMask.from_mask(m) for m in masks]
+    assert all(np.array_equal(b.full(), m) for b, m in zip(boxed, masks))
+    reference = np.array(
+        [[(a & b).sum() / (a | b).sum() if (a | b).any() and (a & b).any() else 0.0 for b in masks] for a in masks]
+    )
+    np.testing.assert_allclose(mask_iou(boxed, boxed), reference)
+    dx, dy = (int(v) for v in rng.integers(-8, 9, size=2))
+    expected = np.roll(np.roll(masks[0], dy, 0), dx, 1)  # rolled, then what wrapped around cut off
+    expected[: max(dy, 0)] = expected[expected.shape[0] + min(dy, 0) :] = False
+    expected[:, : max(dx, 0)] = expected[:, expected.shape[1] + min(dx, 0) :] = False
+    assert np.array_equal(boxed[0].shifted(dx, dy).full(), expected)
+
+
+def test_box_iou_known_answers():
+    np.testing.assert_allclose(box_iou([[0, 0, 2, 2]], [[1, 0, 3, 2], [5, 5, 6, 6]]), [[2 / 6, 0]])
+    assert box_iou(np.zeros((0, 4)), [[0, 0, 1, 1]]).shape == (0, 1)
+
+
+# --- track states ------------------------------------------------------------------------------------------------
+
+E = np.eye(4)
+
+
+def test_a_lost_track_is_found_again_by_its_descriptor_after_a_gap():
+    known = tracker(reid_threshold=0.9, max_age=2)
+    assert known.assign([box_mask(0), box_mask(20)], [obs(E[0]), obs(E[1])]) == [1, 2]
+    assert known.assign([box_mask(1)], [obs(E[0])]) == [1]  # object 2 is lost
+    assert known.tracks[1].status is TrackStatus.LOST
+    for _ in range(3):
+        known.assign([box_mask(1)], [obs(E[0])])
+    assert known.tracks[1].status is TrackStatus.MEMORY and known.tracks[1].kalman is None
+    # It comes back elsewhere (no overlap): found by its descriptor; a new object starts identity 3.
+    assert known.assign([box_mask(40), box_mask(1), box_mask(30)], [obs(E[1]), obs(E[0]), obs(E[2])]) == [2, 1, 3]
+    assert known.tracks[1].status is TrackStatus.ACTIVE and known.tracks[1].kalman is not None
+    assert known.stats.reidentified == 1 and known.summary()["2"]["frames"] == [0, 5]
+
+
+def test_a_tentative_track_that_never_confirms_leaves_no_identity():
+    known = tracker(min_hits=3, reid_threshold=0.9)
+    assert known.assign([box_mask(0)], [obs(E[0])]) == [0]
+    assert known.assign([box_mask(1), box_mask(30)], [obs(E[0]), obs(E[1])]) == [0, 0]  # 30: seen once
+    assert known.assign([box_mask(2)], [obs(E[0])]) == [1]  # third frame: confirmed
+    assert known.assign([box_mask(3)], [obs(E[0])]) == [1]
+    assert known.stats.identities == 1 and known.stats.dropped == 1 and len(known.tracks) == 1
+    assert known.summary()["1"]["frames"] == [2, 3]
+
+
+def test_the_iou_baseline_compares_with_the_last_mask_of_every_object_it_has_seen():
+    iou = tracker("iou", iou_gate=0.3, max_age=1)
+    assert iou.assign([box_mask(0), box_mask(20)], [None, None]) == [1, 2]
+    assert iou.assign([box_mask(21)], [None]) == [2]
+    for _ in range(4):
+        iou.assign([box_mask(21)], [None])
+    assert iou.tracks[0].status is TrackStatus.MEMORY
+    assert iou.assign([box_mask(21), box_mask(1)], [None, None]) == [2, 1]  # back where it left
+
+
+def test_a_mask_without_a_descriptor_continues_by_overlap_but_starts_nothing():
+    known = tracker(reid_threshold=0.9)
+    assert known.assign([box_mask(0)], [obs(E[0])]) == [1]
+    assert known.assign([box_mask(1), box_mask(30)], [None, None]) == [1, 0]
+    assert known.stats.untracked == 1
+    assert known.assign([np.zeros((20, 60), bool)], [obs(E[0])]) == [0]  # an empty mask
