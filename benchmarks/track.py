@@ -1,13 +1,21 @@
-"""Frames/second of the tracker, and the cost of one streaming update against track length.
+"""Frames/second of the tracker, the cost of one streaming update against track length, and the cost of one
+frame's association against the number of identities the tracker has seen.
 
-    python benchmarks/track.py --checkpoint <stage-2 ckpt> [--root ../shared/data/davis2017_multi]
+    python benchmarks/track.py [--checkpoint <stage-2 ckpt>] [--root ../shared/data/davis2017_multi]
         [--video schoolgirls] [--repeats 3] [--bf16]
 
-"end to end": `Tracker.step` on every frame (SIFT keypoints, graphs, one batched encoder pass, assignment), the
-frames decoded before timing. "without extraction": the same with each frame's keypoints computed before timing
-(graphs, encoder and assignment are timed). The median pass of ``--repeats`` is reported. Then one object's
-update (`ObjectState.add` + the TCN descriptor) is timed after 1 .. 1000 frames, next to re-encoding all its frames
-as the authors' tracker does: the streaming cost stays flat, re-encoding grows with the track.
+"association at N identities" (no checkpoint needed): a tracker that has made N identities (one object after
+another, each seen for 5 frames at its own place, then gone: lost, then in the memory) tracks a frame of 8 objects
+in view, each continuing its track; `Tracker.assign` is timed (median of 200 frames), for the untrained floor
+(640-D descriptors) and for IoU-only association, at N = 1, 100, 1,000. Its cost follows the objects in view and
+the active tracks; what grows with N is one descriptor product with the stored descriptors and a vectorised box
+test against the last boxes.
+
+With a checkpoint: "end to end": `Tracker.step` on every frame (keypoints, graphs, one batched encoder pass,
+assignment), the frames decoded before timing. "without extraction": the same with each frame's keypoints computed
+before timing (graphs, encoder and assignment are timed). The median pass of ``--repeats`` is reported. Then one
+object's update (`ObjectState.add` + the TCN descriptor) is timed after 1 .. 1000 frames, next to re-encoding all
+its frames as the authors' tracker does: the streaming cost stays flat, re-encoding grows with the track.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ from omegaconf import OmegaConf
 
 from airobject_pyg.data.davis import DavisDataset
 from airobject_pyg.sequence import collate, make_sequence
-from airobject_pyg.tracking import ObjectState
+from airobject_pyg.tracking import Association, FrameObservation, ObjectState, StreamingDescriber, Tracker
 from airobject_pyg.tracking.factory import make_tracker
 
 DEFAULT_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "davis2017_multi"
@@ -51,15 +59,52 @@ def passes(tracker_factory, images, masks, repeats: int) -> float:
     return len(images) / statistics.median(times)
 
 
+def association_cost(method: str, identities: int, size=(480, 640), in_view: int = 8, repeats: int = 200) -> float:
+    """Seconds per `Tracker.assign` of a frame of ``in_view`` continuing objects, after ``identities`` identities
+    (each object at its own place of a 40 x 25 grid of 16 x 19 px cells)."""
+    rng = np.random.default_rng(0)
+    in_view = min(in_view, identities)
+    looks = torch.from_numpy(rng.normal(size=(identities, 640)).astype(np.float32))  # each object's descriptor
+
+    def observation(k: int) -> FrameObservation:
+        return FrameObservation(None, keypoint_sum=looks[k] + 0.1 * torch.randn(640))
+
+    def box(k: int, t: int) -> np.ndarray:
+        mask = np.zeros(size, bool)
+        y, x = 19 * (k // 40), 16 * (k % 40) + t % 3
+        mask[y : y + 14, x : x + 12] = True
+        return mask
+
+    tracker = Tracker(StreamingDescriber(None, None, "floor"), None, None, method, Association(max_age=5))
+    for k in range(identities - in_view):  # objects that came, stayed 5 frames, and left (lost, then memory)
+        for t in range(5):
+            tracker.assign([box(k, t)], [observation(k)])
+    view = range(identities - in_view, identities)
+    frames = [([box(k, t) for k in view], [observation(k) for k in view]) for t in range(10 + repeats)]
+    times = []
+    for frame, observed in frames:
+        start = time.perf_counter()
+        tracker.assign(frame, observed)
+        times.append(time.perf_counter() - start)
+    if tracker.stats.identities != identities:
+        raise RuntimeError(f"{tracker.stats.identities} identities made, {identities} meant")
+    return statistics.median(times[10:])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--checkpoint")
     parser.add_argument("--root", type=Path, default=DEFAULT_ROOT)
     parser.add_argument("--video", default="schoolgirls")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--bf16", action="store_true", help="encoder under bf16 autocast")
     args = parser.parse_args()
     torch.set_grad_enabled(False)
+    for method in ("floor", "iou"):
+        costs = {n: association_cost(method, n) for n in (1, 100, 1000)}
+        print(f"association ({method}): " + ", ".join(f"{1e3 * c:.2f} ms at {n} identities" for n, c in costs.items()))
+    if args.checkpoint is None:
+        return
     cfg = OmegaConf.create(
         {"checkpoint": args.checkpoint, "method": "temporal", "threshold": 0.4, "iou_weight": 0.5, "window": 16}
         | {"min_keypoints": 3, "device": "cpu", "bf16": args.bf16}

@@ -20,6 +20,7 @@ from airobject_pyg import track
 from airobject_pyg.data.davis import DavisDataset, read_annotation
 from airobject_pyg.data.video import DatasetError
 from airobject_pyg.features.cache import FeatureCache
+from airobject_pyg.features.crops import CROP_KEYS
 from airobject_pyg.nn.encoder import GraphEncoder
 from airobject_pyg.nn.frame_models import AirCode
 from airobject_pyg.nn.heads import FrameHead
@@ -385,3 +386,47 @@ def test_youtube_vis_json_masks(tmp_path):
     assert [len(m) for m in per_frame] == [2] * 5 and per_frame[0][0].dtype == bool
     with pytest.raises(DatasetError, match="needs the video's name"):
         list(read_masks(root / "train.json", frames))
+
+
+def test_the_tracker_observes_the_graphs_and_crops_the_training_tracks_hold(tmp_path):
+    """Semantic keypoints (a colour backend) and crop embeddings: `Tracker.observe` on each decoded frame gives the
+    graphs `build_tracks` makes from the feature cache, crop embeddings included; grey frames are refused."""
+    pytest.importorskip("efficientnet_lite_pytorch", reason="the [semantic] extra is not installed")
+    from test_cache import TinyDataset
+
+    from airobject_pyg.data.tracks import build_tracks
+    from airobject_pyg.features import CropEmbedder, EfficientNetLite, GridKeypoints, SemanticKeypoints
+    from airobject_pyg.graphs import ObjectGraphBuilder
+
+    cnn = EfficientNetLite("efficientnet-lite0")
+    backend = SemanticKeypoints(cnn, GridKeypoints(step=4), strides=[8])
+    crops, builder = CropEmbedder(cnn, size=32), ObjectGraphBuilder()
+    dataset = TinyDataset(tmp_path / "videos", videos=("a",))
+    cache = FeatureCache(tmp_path / "cache", backend, "tiny", crops=crops)
+    cache.extract(dataset, progress=False)
+    tracks, _ = build_tracks([cache.load("a")], builder)
+    expected = {(track.object_id, t): g for track in tracks for t, g in zip(track.frames, track.graphs)}
+
+    class KeepsGraphs(StreamingDescriber):
+        keeps_graphs = True  # observations keep their graphs, to compare them
+
+    tracker = Tracker(KeepsGraphs(None, None, "floor"), backend, builder, method="crop", crops=crops)
+    found = {}
+    for t, frame in enumerate(dataset.load("a").frames):
+        ids = sorted(frame.masks)
+        image, colour = tracker.read(frame.image_path)
+        assert image.ndim == 3 and colour is image  # a colour backend reads the BGR frame, the crops the same
+        for obj, observation in zip(ids, tracker.observe(image, [frame.masks[i] for i in ids], colour)):
+            assert (observation is None) == (not frame.masks[obj].any())  # an empty mask has none
+            if observation is None:
+                continue
+            assert set(observation.embeddings) == set(CROP_KEYS)  # every non-empty mask: crops
+            if observation.graph is not None:
+                found[(obj, t)] = observation
+    assert found.keys() == expected.keys() and len(found) < sum(len(f.masks) for f in dataset.load("a").frames)
+    for key, graph in expected.items():
+        for name in ("x", "pos", "edge_index", *CROP_KEYS):
+            torch.testing.assert_close(found[key].graph[name], graph[name])
+        torch.testing.assert_close(found[key].embeddings["crop"], graph.crop[0])
+    with pytest.raises(ValueError, match=r"image must be a colour BGR image \[H, W, 3\] for this backend, got grey"):
+        tracker.observe(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), [frame.masks[1]])

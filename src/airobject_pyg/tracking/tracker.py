@@ -71,6 +71,9 @@ class TrackStatus(enum.Enum):
     MEMORY = "memory"
 
 
+TENTATIVE, ACTIVE, LOST, MEMORY = TrackStatus
+
+
 def _in_range(name: str, value, low: float, high: float, integer: bool = False) -> None:
     kinds = (int,) if integer else (int, float)
     if isinstance(value, bool) or not isinstance(value, kinds) or not low <= value <= high:
@@ -124,7 +127,7 @@ class Track:
         kalman: The Kalman filter on its box (None in the memory).
         mask: Its mask in the last frame it was seen in.
         hits: Frames it was seen in.
-        missed: Frames since it was last seen.
+        missed: Frames since it was last seen (counted until it goes to the memory).
         frames: The frames it was seen in after it got its identity.
         boxes: Its mask box ``(x0, y0, x1, y1)`` (inclusive extents, `airobject_pyg.graphs.mask_box`) in each.
         scores: The score that matched it in each (None where it was created or confirmed).
@@ -255,7 +258,9 @@ class Tracker:
         self.tentative: list[Track] = []
         self.stats = TrackerStats()
         self._t = 0
-        self._gallery: tuple[tuple[int, ...], torch.Tensor | None] = ((), None)
+        self._by_status: dict[TrackStatus, dict[int, Track]] = {s: {} for s in TrackStatus if s is not TENTATIVE}
+        self._memory: tuple[int, list[Track], torch.Tensor | None, np.ndarray] | None = None  # version, stacked
+        self._memory_version = 0
 
     @property
     def objects(self) -> list[Track]:
@@ -354,12 +359,24 @@ class Tracker:
             return box_iou(np.array([m.box for m in masks]), np.array([t.predicted_box for t in tracks]))
         return mask_iou(masks, [t.predicted for t in tracks])
 
-    def _gallery_of(self, tracks: list[Track]) -> torch.Tensor:
-        """The stacked descriptors of tracks whose states do not change while they are unseen (lost, memory)."""
-        ids = tuple(t.id for t in tracks)
-        if self._gallery[0] != ids:
-            self._gallery = (ids, self._describe(tracks))
-        return self._gallery[1]
+    def _move(self, track: Track, status: TrackStatus) -> None:
+        """Change a track's status (the tracks are kept by status, so a frame visits the ones it needs)."""
+        if track.status is not TENTATIVE:
+            del self._by_status[track.status][track.id]
+        if MEMORY in (track.status, status):
+            self._memory_version += 1
+        track.status = status
+        self._by_status[status][track.id] = track
+
+    def _stored(self) -> tuple[list[Track], torch.Tensor | None, np.ndarray]:
+        """The memory's tracks, their stacked descriptors and last boxes ``[N, 4]``, rebuilt only when a track
+        joins or leaves the memory (their states do not change there)."""
+        if self._memory is None or self._memory[0] != self._memory_version:
+            tracks = list(self._by_status[MEMORY].values())
+            gallery = self._describe(tracks) if tracks and self.method != "iou" else None
+            boxes = np.array([k.mask.box for k in tracks]).reshape(-1, 4)
+            self._memory = (self._memory_version, tracks, gallery, boxes)
+        return self._memory[1:]
 
     def assign(self, masks: list[np.ndarray | BoxMask], observations: list[FrameObservation | None]) -> list[int]:
         """The identities of a frame's masks given their observations (`observe`); updates the tracks.
@@ -382,23 +399,30 @@ class Tracker:
             usable = [True] * len(masks)
         else:
             usable = [self.describer.usable(o) and m.area > 0 for o, m in zip(observations, masks)]
-        for track in self.tracks + self.tentative:
+        active, lost = list(self._by_status[ACTIVE].values()), list(self._by_status[LOST].values())
+        for track in active + lost + self.tentative:
             self._predict(track)
         matched: dict[int, tuple[Track, float]] = {}
         queries = self._queries(observations, usable)
 
         # 1. the tracks seen in the last frame, by the fused, gated score with their predicted masks.
-        recent = [k for k in self.tracks if k.status is TrackStatus.ACTIVE] + self.tentative
-        self._match(recent, masks, queries, usable, matched, predicted=True)
+        self._match(active + self.tentative, masks, queries, usable, matched, predicted=True)
 
         # 2. re-identification by descriptor alone: lost tracks (and those of step 1 left unmatched), then the
         # memory; then by the overlap with their last masks (the IoU baseline's memory), gated as in step 1.
+        stored, gallery, boxes = self._stored()
         if queries is not None:
-            for status in (TrackStatus.LOST, TrackStatus.MEMORY):
-                self._reidentify(status, masks, queries, usable, matched)
-        taken = {id(k) for k, _ in matched.values()}
-        unseen = [k for k in self.tracks if id(k) not in taken]
-        self.stats.reidentified += self._match(unseen, masks, queries, usable, matched, predicted=False)
+            taken = {id(k) for k, _ in matched.values()}
+            self._reidentify([k for k in active + lost if id(k) not in taken], None, masks, queries, usable, matched)
+            self._reidentify(stored, gallery, masks, queries, usable, matched)
+        left = [m for i, m in enumerate(masks) if i not in matched and m.area]
+        if left:
+            taken = {id(k) for k, _ in matched.values()}
+            near = np.flatnonzero(box_iou(np.array([m.box for m in left]), boxes).max(0, initial=0) > 0)
+            unseen = [k for k in active + lost if id(k) not in taken] + [
+                stored[c] for c in near if id(stored[c]) not in taken
+            ]
+            self.stats.reidentified += self._match(unseen, masks, queries, usable, matched, predicted=False)
 
         # Updates: matched tracks, new tracks, and the tracks not seen.
         ids = [0] * len(masks)
@@ -414,7 +438,7 @@ class Tracker:
             if not usable[i]:
                 self.stats.untracked += 1
                 continue
-            track = Track(0, TrackStatus.TENTATIVE, mask, BoxKalman(mask.box))
+            track = Track(0, TENTATIVE, mask, BoxKalman(mask.box))
             if self.method != "iou":
                 track.state.add(observations[i], self.describer.window)
             self._confirm_if_due(track, t)
@@ -466,22 +490,19 @@ class Tracker:
 
     def _reidentify(
         self,
-        status: TrackStatus,
+        pool: list[Track],
+        gallery: torch.Tensor | None,
         masks: list[BoxMask],
         queries: torch.Tensor,
         usable: list[bool],
         matched: dict[int, tuple[Track, float]],
     ) -> None:
-        """Step 2 by descriptor alone, against the lost tracks (and those of step 1 left unmatched) or the memory."""
-        taken = {id(k) for k, _ in matched.values()}
-        if status is TrackStatus.LOST:
-            pool = [k for k in self.tracks if k.status in (TrackStatus.ACTIVE, TrackStatus.LOST) and id(k) not in taken]
-        else:
-            pool = [k for k in self.tracks if k.status is TrackStatus.MEMORY]
+        """Step 2 by descriptor alone: the masks not matched yet against ``pool`` (its stacked descriptors
+        ``gallery``, or None to stack them)."""
         rows = [i for i in range(len(masks)) if usable[i] and i not in matched and masks[i].area]
         if not pool or not rows:
             return
-        gallery = self._gallery_of(pool) if status is TrackStatus.MEMORY else self._describe(pool)
+        gallery = self._describe(pool) if gallery is None else gallery
         score = (queries[rows] @ gallery.T).cpu().numpy()
         threshold = self.settings.reid_threshold
         for r, c in gated_assignment(score - threshold, score >= threshold):
@@ -493,12 +514,12 @@ class Tracker:
         if track.id == 0 and track.hits >= self.settings.min_hits:
             self.stats.identities += 1
             track.id = self.stats.identities
-            track.status = TrackStatus.ACTIVE
+            self._move(track, ACTIVE)
             self.tracks.append(track)
             track.record(t, score)
 
     def _continue(self, track: Track, t: int, mask: BoxMask, obs: FrameObservation | None, score: float) -> None:
-        if track.status is TrackStatus.MEMORY:
+        if track.status is MEMORY:
             track.kalman = BoxKalman(mask.box)
         elif mask.area:
             track.kalman.update(mask.box)
@@ -508,7 +529,8 @@ class Tracker:
             track.state.add(obs, self.describer.window)
             track.descriptor = None
         if track.id:
-            track.status = TrackStatus.ACTIVE
+            if track.status is not ACTIVE:
+                self._move(track, ACTIVE)
             track.record(t, score)
         else:
             self._confirm_if_due(track, t)
@@ -519,14 +541,15 @@ class Tracker:
         """The tracks not seen this frame: tentative ones are dropped, active ones lost, old lost ones memorised."""
         self.stats.dropped += sum(id(k) not in seen for k in self.tentative)
         self.tentative = [k for k in self.tentative if id(k) in seen]
-        for track in self.tracks:
+        for track in [*self._by_status[ACTIVE].values(), *self._by_status[LOST].values()]:
             if id(track) in seen:
                 continue
             track.missed += 1
-            if track.status is TrackStatus.ACTIVE:
-                track.status = TrackStatus.LOST
-            elif track.status is TrackStatus.LOST and track.missed > self.settings.max_age:
-                track.status, track.kalman = TrackStatus.MEMORY, None
+            if track.status is ACTIVE:
+                self._move(track, LOST)
+            elif track.missed > self.settings.max_age:
+                self._move(track, MEMORY)
+                track.kalman = None
 
     def summary(self) -> dict:
         """Per identity: frames, boxes, scores (what ``tracks.json`` holds)."""
