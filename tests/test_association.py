@@ -62,8 +62,8 @@ def best_total(gain: np.ndarray, candidates: np.ndarray) -> float:
     return best
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 4), st.integers(0, 4), st.integers(0, 10**6))
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 4), st.integers(0, 9), st.integers(0, 10**6))
 def test_gated_assignment_finds_the_best_set_of_candidate_pairs(n, m, seed):
     rng = np.random.default_rng(seed)
     gain = rng.uniform(-0.5, 1.0, size=(n, m))

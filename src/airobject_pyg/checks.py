@@ -480,8 +480,10 @@ def _sets(cfg: DictConfig) -> dict[str, dict[str, Any]]:
 
 
 def _search(cfg: DictConfig) -> None:
-    """The settings search: ``rounds`` >= 1, and every value a valid `Association` setting."""
+    """The settings search: ``rounds`` >= 1, ``identities_per_object`` > 0, every value a valid `Association`
+    setting."""
     _positive(cfg, "search.rounds")
+    _number(cfg, "search.identities_per_object", 0, above=True)
     names = {f.name for f in dataclasses.fields(Association)}
     for name, values in (OmegaConf.select(cfg, "search.values") or {}).items():
         if name not in names:

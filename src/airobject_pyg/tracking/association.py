@@ -7,8 +7,9 @@ and B with object 1, the first is dropped, and A, the better match for object 1,
 
 `gated_assignment` maximises the summed gain of the chosen candidate pairs (as ``lap.lapjv(..., cost_limit)`` does
 for ByteTrack): each row and column may stay unmatched at no cost, so a candidate is used only where it adds gain.
-Rows and columns without any candidate are left out of the solve, so its size is that of the competing pairs (a
-re-identification against 1,000 stored objects solves over the few that pass the gate).
+Rows and columns without any candidate are left out of the solve, and each row keeps only its ``N`` best candidate
+columns (``N`` rows: at most ``N - 1`` of them can be taken by the other rows, so an optimal matching exists among
+them), so the solve is at most ``N x N^2`` however many stored objects pass the gate.
 """
 
 from __future__ import annotations
@@ -34,9 +35,16 @@ def gated_assignment(gain: np.ndarray, candidates: np.ndarray) -> list[tuple[int
     if gain.shape != candidates.shape or gain.ndim != 2:
         raise ValueError(f"gain and candidates must be one [N, M] shape, got {gain.shape} and {candidates.shape}")
     candidates = candidates & np.isfinite(gain)
-    rows, cols = np.flatnonzero(candidates.any(1)), np.flatnonzero(candidates.any(0))
+    rows = np.flatnonzero(candidates.any(1))
     if rows.size == 0:
         return []
+    if candidates.shape[1] > rows.size:  # each row's best len(rows) candidates hold an optimal matching
+        ranked = np.where(candidates[rows], gain[rows], -np.inf)
+        best = np.argsort(-ranked, axis=1, kind="stable")[:, : rows.size]
+        keep = np.zeros(candidates.shape, bool)
+        keep[rows[:, None], best] = True
+        candidates = candidates & keep
+    cols = np.flatnonzero(candidates.any(0))
     g, c = gain[np.ix_(rows, cols)], candidates[np.ix_(rows, cols)]
     n, m = g.shape
     # Rows 0..n-1 are the objects, n.. a dummy per column; columns 0..m-1 the tracks, m.. a dummy per row: pairing

@@ -45,7 +45,6 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
 from airobject_pyg.data.images import read_image
 from airobject_pyg.data.tracks import frame_graph
@@ -143,7 +142,7 @@ class Track:
     frames: list[int] = field(default_factory=list)
     boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
     scores: list[float | None] = field(default_factory=list)
-    descriptor: torch.Tensor | None = None  # cached; None after the state changes
+    descriptor: np.ndarray | None = None  # cached [D] float32; None after the state changes
     predicted: BoxMask | None = None  # this frame's predicted mask (step 1)
     predicted_box: tuple[float, float, float, float] | None = None
 
@@ -259,7 +258,7 @@ class Tracker:
         self.stats = TrackerStats()
         self._t = 0
         self._by_status: dict[TrackStatus, dict[int, Track]] = {s: {} for s in TrackStatus if s is not TENTATIVE}
-        self._memory: tuple[int, list[Track], torch.Tensor | None, np.ndarray] | None = None  # version, stacked
+        self._memory: tuple[int, list[Track], np.ndarray | None, np.ndarray] | None = None  # version, stacked
         self._memory_version = 0
 
     @property
@@ -321,14 +320,17 @@ class Tracker:
 
     # --- association -----------------------------------------------------------------------------------------
 
-    def _describe(self, tracks: list[Track]) -> torch.Tensor:
+    def _describe(self, tracks: list[Track]) -> np.ndarray:
+        """The tracks' descriptors ``[len(tracks), D]`` (those whose state changed described again, in one call).
+
+        The association's products are small: they run in numpy, off the describer's device and threads."""
         stale = [o for o in tracks if o.descriptor is None]
         if stale:
-            for o, d in zip(stale, self.describer.describe([o.state for o in stale])):
+            for o, d in zip(stale, self.describer.describe([o.state for o in stale]).float().cpu().numpy()):
                 o.descriptor = d
-        return torch.stack([o.descriptor for o in tracks])
+        return np.stack([o.descriptor for o in tracks])
 
-    def _queries(self, observations: list[FrameObservation | None], usable: list[bool]) -> torch.Tensor | None:
+    def _queries(self, observations: list[FrameObservation | None], usable: list[bool]) -> np.ndarray | None:
         """The one-frame descriptors of the usable masks ``[masks, D]`` (rows of the others are unused), or None."""
         rows = [i for i, ok in enumerate(usable) if ok]
         if not rows or self.method == "iou":
@@ -338,8 +340,8 @@ class Tracker:
             state = ObjectState()
             state.add(observations[i], self.describer.window)
             states.append(state)
-        described = self.describer.describe(states)
-        out = described.new_zeros((len(observations), described.shape[1]))
+        described = self.describer.describe(states).float().cpu().numpy()
+        out = np.zeros((len(observations), described.shape[1]), np.float32)
         out[rows] = described
         return out
 
@@ -368,7 +370,7 @@ class Tracker:
         track.status = status
         self._by_status[status][track.id] = track
 
-    def _stored(self) -> tuple[list[Track], torch.Tensor | None, np.ndarray]:
+    def _stored(self) -> tuple[list[Track], np.ndarray | None, np.ndarray]:
         """The memory's tracks, their stacked descriptors and last boxes ``[N, 4]``, rebuilt only when a track
         joins or leaves the memory (their states do not change there)."""
         if self._memory is None or self._memory[0] != self._memory_version:
@@ -455,7 +457,7 @@ class Tracker:
         self,
         tracks: list[Track],
         masks: list[BoxMask],
-        queries: torch.Tensor | None,
+        queries: np.ndarray | None,
         usable: list[bool],
         matched: dict[int, tuple[Track, float]],
         predicted: bool,
@@ -479,7 +481,7 @@ class Tracker:
         if queries is not None and len(cols):
             cosine = np.full(overlap.shape, np.nan)
             block = queries[[rows[r] for r in described]] @ self._describe([tracks[c] for c in cols]).T
-            cosine[np.ix_(described, cols)] = block.cpu().numpy()
+            cosine[np.ix_(described, cols)] = block
             known = ~np.isnan(cosine)
             candidates &= ~known | (cosine >= s.cosine_gate)
             score = np.where(known, s.iou_weight * overlap + (1 - s.iou_weight) * np.nan_to_num(cosine), overlap)
@@ -491,9 +493,9 @@ class Tracker:
     def _reidentify(
         self,
         pool: list[Track],
-        gallery: torch.Tensor | None,
+        gallery: np.ndarray | None,
         masks: list[BoxMask],
-        queries: torch.Tensor,
+        queries: np.ndarray,
         usable: list[bool],
         matched: dict[int, tuple[Track, float]],
     ) -> None:
@@ -503,7 +505,7 @@ class Tracker:
         if not pool or not rows:
             return
         gallery = self._describe(pool) if gallery is None else gallery
-        score = (queries[rows] @ gallery.T).cpu().numpy()
+        score = queries[rows] @ gallery.T
         threshold = self.settings.reid_threshold
         for r, c in gated_assignment(score - threshold, score >= threshold):
             matched[rows[r]] = (pool[c], float(score[r, c]))
