@@ -7,13 +7,14 @@ import json
 import lightning as L
 import pytest
 import torch
-from conftest import CONF_DIR, SMALL_MODEL, compose_config, shared_data
+from conftest import CONF_DIR, SMALL_MODEL, SMALL_SEMANTIC, compose_config, shared_data
 from hydra.utils import instantiate
+from lightning.pytorch.utilities import rank_zero_only
 
 from airobject_pyg import evaluate, train
 from airobject_pyg.lightning.modules import FrameModule, SequenceModule
 from airobject_pyg.pipeline import evaluate as evaluate_module
-from airobject_pyg.pipeline import make_datamodule, resolved
+from airobject_pyg.pipeline import evaluate_and_write, make_datamodule, resolved
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 NETVLAD_SMALL = ["model.frame_model.netvlad.num_clusters=4"]
@@ -22,7 +23,7 @@ SMALL = {
     "baseline_netvlad": NETVLAD_SMALL,
     "baseline_seqnet": [*NETVLAD_SMALL, "model.temporal.out_dim=64"],
     "pretrain": PRETRAIN_SMALL,
-    "airobject_real": PRETRAIN_SMALL,
+    "airobject_real": [*SMALL_SEMANTIC, "pretrain.data.splits.train.limit=4"],
 }
 NEEDS_SHARED_DATA = {"pretrain", "airobject_real"}  # their pre-training images are COCO's and DAVIS's
 
@@ -63,6 +64,7 @@ def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_h
         "data=synthetic_tiny",
         "pretrain.data.splits.train.limit=4",
         "model=seqnet",
+        *SMALL_SEMANTIC[:6],
         *SMALL["baseline_seqnet"],
         "+trainer.fast_dev_run=true",
     ]
@@ -72,13 +74,17 @@ def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_h
     assert {"netvlad", "seqnet", "baseline_mean_descriptor"} <= set(results)
 
 
-def test_the_real_recipe_validates_on_the_test_videos_objects_and_their_flow_tracks(tmp_path, tiny_home):
+def test_the_real_recipe_validates_on_the_test_videos_objects_their_flow_tracks_and_pedestrians(tmp_path, tiny_home):
     cfg = compose_config("train", ["experiment=airobject_real"], tmp_path, tiny_home)
     splits = resolved(cfg.data.splits)
-    labelled, flow = splits["val"]["parts"]
+    labelled, flow, pedestrians = splits["val"]["parts"]
     assert labelled == splits["test"] and labelled["videos"].endswith("davis2016_val.txt")
     assert flow["_target_"].endswith("FlowTracks") and flow["videos"] == splits["test"]
+    assert pedestrians["_target_"].endswith("MotsDataset") and pedestrians["root"].endswith("mots_0005")
+    assert cfg.data.roles.test == "val"  # the labelled objects choose epochs: reported as validation numbers
     assert cfg.model.temporal.normalize_frames and cfg.stage2.init_from_frame_head and cfg.stage2.start_as_candidate
+    assert cfg.features.name == "semantic" and cfg.features.crops and cfg.model.encoder.floor_residual
+    assert cfg.model.frame_model.head.init == "identity" and cfg.stage1.start_as_candidate
 
 
 def _datamodule(cfg):
@@ -112,6 +118,34 @@ def test_stage2_freezes_stage1_parameters_and_batchnorm(tmp_path, tiny_home):
     for k, v in before.items():
         assert torch.equal(v, after[k]), f"stage-1 tensor {k} changed in stage 2"
     assert any(not torch.equal(v, stage2.temporal.state_dict()[k]) for k, v in temporal_before.items())
+
+
+def test_validation_metrics_are_registered_once_and_reset_every_epoch(tmp_path, tiny_home):
+    cfg = compose_config("train", tiny("ablation_tcn"), tmp_path, tiny_home)
+    dm = _datamodule(cfg)
+    module = instantiate(cfg.stage2.module, frame_model=resolved(cfg.model.frame_model))
+    assert list(module.val_metrics) == list(module.describer.names)
+    assert all(metric in set(module.modules()) for metric in module.val_metrics.values())  # they move with .to()
+    trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, accelerator="cpu")
+    first, second = (trainer.validate(module, datamodule=dm, verbose=False)[0] for _ in range(2))
+    assert first == second and all(metric.update_count == 0 for metric in module.val_metrics.values())
+    expected = module.describer.for_inference().run(dm.val_dataloader())
+    assert set(first) == {"val/pr_auc"} | {f"val/{name}/pr_auc" for name in expected if name != cfg.model.name}
+    assert "baseline_crop_embedding" not in expected  # no crop embeddings in these features: nothing logged
+    for name, descriptors in expected.items():
+        key = "val/pr_auc" if name == cfg.model.name else f"val/{name}/pr_auc"
+        assert first[key] == pytest.approx(descriptors.score(cfg.stage2.module.negatives)["pr_auc"], abs=1e-6)
+
+
+def test_only_process_zero_writes_the_results(tmp_path, tiny_home, monkeypatch):
+    cfg = compose_config("train", tiny("baseline_2d"), tmp_path, tiny_home)
+    dm, module = _datamodule(cfg), _stage1(cfg)
+    monkeypatch.setattr(rank_zero_only, "rank", 1)
+    assert evaluate_and_write(cfg, dm, module, tmp_path / "rank1")
+    assert not (tmp_path / "rank1").exists()
+    monkeypatch.setattr(rank_zero_only, "rank", 0)
+    evaluate_and_write(cfg, dm, module, tmp_path / "rank0")
+    assert {p.name for p in (tmp_path / "rank0").iterdir()} == {"results.json", "pr_curve.png"}
 
 
 def test_checkpoint_round_trip_gives_the_same_numbers(tmp_path, tiny_home):
@@ -261,3 +295,18 @@ def test_pretraining_settings_without_data_are_a_clear_error(tmp_path, tiny_home
         "train", ["experiment=airobject_real", "pretrain=none", "stage1.checkpoint=x.ckpt"], tmp_path, tiny_home
     )
     assert fit_stage0(skipped, tmp_path) is None
+
+
+def test_stage0_validates_from_the_main_datas_cache(tmp_path, tiny_home, monkeypatch):
+    # Stage 0's val split is the main data's: one extraction serves stages 0, 1 and 2.
+    from airobject_pyg.pipeline import stages
+
+    shared_data()
+    cfg = compose_config("train", tiny("pretrain"), tmp_path, tiny_home)
+    seen = {}
+    monkeypatch.setattr(stages, "fit_stage", lambda cfg, stage, module, dm, *a, **k: seen.update(dm=dm))
+    stages.fit_stage0(cfg, tmp_path)
+    dm = seen["dm"]
+    assert dm.cache("val").dataset_name.startswith(f"{cfg.data.name}-")
+    assert dm.cache("val").directory == make_datamodule(cfg).cache("val").directory
+    assert dm.cache("train").dataset_name.startswith(f"{cfg.pretrain.data.name}-")

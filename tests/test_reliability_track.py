@@ -662,6 +662,9 @@ def test_track_eval_checks_annotations_and_its_folder_before_work(
     match = r"method=crop needs crop embeddings: features with crops .* but features=sift has none"
     with pytest.raises(ConfigError, match=match):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, "features=sift", "methods=[crop]"))
+    match = r"method=crop_masked needs the masked crop embeddings: features=semantic_masked"
+    with pytest.raises(ConfigError, match=match):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, "features=semantic", "methods=[crop_masked]"))
     with pytest.raises(ConfigError, match=r"method=floor needs checkpoint=<a trained checkpoint> or features="):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, "~features", "methods=[floor]"))
     read_only(tmp_path / "run")

@@ -402,7 +402,7 @@ def test_the_tracker_observes_the_graphs_and_crops_the_training_tracks_hold(tmp_
 
     cnn = EfficientNetLite("efficientnet-lite0")
     backend = SemanticKeypoints(cnn, GridKeypoints(step=4), strides=[8])
-    crops, builder = CropEmbedder(cnn, size=32), ObjectGraphBuilder()
+    crops, builder = CropEmbedder(cnn, size=32, masked=True), ObjectGraphBuilder()
     dataset = TinyDataset(tmp_path / "videos", videos=("a",))
     cache = FeatureCache(tmp_path / "cache", backend, "tiny", crops=crops)
     cache.extract(dataset, progress=False)

@@ -22,6 +22,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from .config import resolved
 from .data.davis import DavisDataset
 from .data.video import DatasetError
 from .eval.protocol import NEGATIVES
@@ -90,10 +91,6 @@ def checkpoint_stage(checkpoint: dict[str, Any]) -> str:
     return SEQUENCE if "temporal" in checkpoint["hyper_parameters"] else FRAME
 
 
-def _plain(node: Any) -> Any:
-    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
-
-
 def _check_checkpoint(cfg: DictConfig, key: str, stage: str, same_model: bool) -> None:
     """``key``'s checkpoint (if set) reads, is of ``stage``, was trained on features of ``cfg.features.dim`` and,
     with ``same_model`` (resuming: the config builds the module the checkpoint is loaded into), has its networks."""
@@ -116,7 +113,7 @@ def _check_checkpoint(cfg: DictConfig, key: str, stage: str, same_model: bool) -
         networks = [("frame_model", "model.frame_model")]
         networks += [("temporal", "model.temporal")] if stage == SEQUENCE else []
         for name, config_key in networks:
-            if hparams.get(name) != _plain(OmegaConf.select(cfg, config_key)):
+            if hparams.get(name) != resolved(OmegaConf.select(cfg, config_key)):
                 raise CheckpointError(
                     f"{key}={path} holds another {name} than {config_key} builds now; resume with the run's own "
                     "config (its .hydra/config.yaml)"
@@ -269,7 +266,7 @@ def _device(cfg: DictConfig, key: str = "device") -> None:
 
 def _paths(cfg: DictConfig, key: str) -> list[str]:
     """``key`` as a list of paths: one path, or a non-empty list of them."""
-    value = _plain(OmegaConf.select(cfg, key))
+    value = resolved(OmegaConf.select(cfg, key))
     values = value if isinstance(value, list) else [value]
     if not values or not all(isinstance(v, str) and v for v in values):
         raise ConfigError(f"{key} must be a path or a non-empty list of paths, got {value!r}")
@@ -336,11 +333,16 @@ def _check_features(cfg: DictConfig, method: str, checkpoint: dict[str, Any] | N
         )
     if method in CROP_KEYS:
         made = (((checkpoint or {}).get("hyper_parameters") or {}).get("provenance") or {}).get("features") or {}
-        chosen = _plain(features) if features else made
+        chosen = resolved(features) if features else made
         if not chosen.get("crops"):
             raise ConfigError(
                 f"method={method} needs crop embeddings: features with crops (features=semantic, or "
                 f"features/crops=lite2), but features={chosen.get('name')} has none"
+            )
+        if method == "crop_masked" and not chosen["crops"].get("masked"):
+            raise ConfigError(
+                f"method={method} needs the masked crop embeddings: features=semantic_masked, or "
+                f"features.crops.masked=true (features={chosen.get('name')} embeds the box crop alone)"
             )
 
 
@@ -467,12 +469,12 @@ def _sets(cfg: DictConfig) -> dict[str, dict[str, Any]]:
         if not OmegaConf.is_dict(node) or (split == "val" and not node):
             raise ConfigError(
                 f"{split} must map set names to datasets ({{name: {{_target_: <reader>, root: <dir>}}}}), got "
-                f"{_plain(node)!r}"
+                f"{resolved(node)!r}"
             )
         out[split] = {}
         for name, reader in node.items():
             if not OmegaConf.is_dict(reader) or "_target_" not in reader:
-                raise ConfigError(f"{split}.{name} must be a dataset config with _target_, got {_plain(reader)!r}")
+                raise ConfigError(f"{split}.{name} must be a dataset config with _target_, got {resolved(reader)!r}")
             dataset = instantiate(reader)
             _annotated(dataset, f"{split}.{name}")
             out[split][str(name)] = dataset
@@ -489,7 +491,7 @@ def _search(cfg: DictConfig) -> None:
         if name not in names:
             raise ConfigError(f"search.values.{name}: not an association setting (settings: {sorted(names)})")
         if not OmegaConf.is_list(values) or not values:
-            raise ConfigError(f"search.values.{name} must be a non-empty list, got {_plain(values)!r}")
+            raise ConfigError(f"search.values.{name} must be a non-empty list, got {resolved(values)!r}")
         for value in values:
             try:
                 Association(**{name: value})
@@ -508,7 +510,7 @@ def check_track_eval_config(cfg: DictConfig) -> CheckedRun:
         CheckpointError: A checkpoint cannot be read, or is not a stage-2 checkpoint for ``temporal``.
         DatasetError: A root, split file or video's annotations are missing.
     """
-    methods = _plain(cfg.methods)
+    methods = resolved(cfg.methods)
     allowed = (*TRACK_METHODS, "deepsort")
     if not isinstance(methods, list) or not methods or any(m not in allowed for m in methods):
         raise ConfigError(f"methods must be a non-empty list of {allowed}, got {methods!r}")

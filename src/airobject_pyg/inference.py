@@ -14,7 +14,7 @@ from torch_geometric.utils import scatter
 from .eval.protocol import QUERY, REFERENCE, evaluate_descriptors, evaluate_scores
 from .nn.baselines import local_matching_scores
 from .nn.encoder import inference_autocast
-from .nn.temporal import MeanOfFrames
+from .nn.temporal import MeanDescriptor, MeanOfFrames
 from .sequence import frame_to_sequence, total_frames
 
 
@@ -56,13 +56,13 @@ instead (`airobject_pyg.features.crops`). Reported when the features carry crop 
 
 
 def mean_descriptor(batch: Batch) -> Tensor:
-    """The untrained floor: the mean of an item's L2-normalised keypoint descriptors (all its frames), L2.
+    """The untrained floor: the mean of an item's L2-normalised keypoint descriptors (all its frames), L2
+    (`MeanDescriptor`, the floor as a pooled temporal encoder).
 
     Shapes:
         ``batch.x`` ``[N, D_p]`` -> ``[B, D_p]``, one unit row per item.
     """
-    mean = scatter(F.normalize(batch.x.float(), dim=1), batch.batch, dim=0, dim_size=batch.num_graphs, reduce="mean")
-    return F.normalize(mean, dim=1)
+    return MeanDescriptor(batch.x.size(1))(None, batch)
 
 
 def mean_of_frame_rows(rows: Tensor, batch: Batch) -> Tensor:
@@ -117,6 +117,13 @@ class Describer:
         self.mean_name = mean_name
         self.bf16 = bf16
         self.floor_name = floor_name
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The results names of every method `__call__` reports, in its order (the crop floors, `CROP_FLOOR_NAMES`,
+        only for batches that carry crop embeddings)."""
+        floors = (self.floor_name, *CROP_FLOOR_NAMES.values()) if self.floor_name else ()
+        return tuple(n for n in (self.frame_name, self.mean_name, *floors, self.temporal_name) if n)
 
     def for_inference(self) -> Describer:
         """The same describer over the frame model's fast inference copy, when it has one (`AirCode`)."""

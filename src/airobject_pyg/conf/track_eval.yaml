@@ -4,11 +4,12 @@
 # on both protocols with them. Prints a markdown table, then writes tracking.json in the run directory. Every value,
 # dataset and checkpoint is checked first (airobject_pyg.checks.check_track_eval_config).
 defaults:
-  - _self_
   # The keypoint backend and crop embedder of the untrained methods (floor, crop, crop_masked); a checkpoint's
   # methods use the checkpoint's own. semantic: SIFT keypoints with EfficientNet-Lite2 descriptors and crop embeddings.
-  - features: semantic
+  # semantic_masked: semantic with the masked crops too, for crop_masked.
+  - features: semantic_masked
   - paths: default
+  - _self_
 
 # None (the untrained methods and the peers only), a checkpoint, or a list of them (one per seed: the table gives
 # mean ± std). Stage 2 for temporal; stage 1 serves single_frame and mean_of_frames.

@@ -74,6 +74,7 @@ class MotsDataset(DavisDataset):
         videos: ``None`` for every sequence, a split file or a list of names (``["0005"]``).
         image_dir: The image folder, relative to ``root``.
         annotation_dir: The instance PNG folder, relative to ``root``.
+        every: Keep every ``every``-th frame (1: all).
     """
 
     kind = "MOTS"
@@ -83,15 +84,20 @@ class MotsDataset(DavisDataset):
         return read_mots_png(path)
 
     def __init__(
-        self, root: str | os.PathLike, videos=None, image_dir: str = "images", annotation_dir: str = "instances"
+        self,
+        root: str | os.PathLike,
+        videos=None,
+        image_dir: str = "images",
+        annotation_dir: str = "instances",
+        every: int = 1,
     ) -> None:
-        super().__init__(root, videos, image_dir, annotation_dir)
+        super().__init__(root, videos, image_dir, annotation_dir, every)
 
     def ignore_region(self, name: str, index: int) -> np.ndarray | None:
-        """The ignore region (value 10000) of the sequence's frame ``index`` (its position), boolean ``[H, W]``, or
-        None when it has none (or no PNG)."""
+        """The ignore region (value 10000) of the sequence's frame ``index`` (its position among the kept frames),
+        boolean ``[H, W]``, or None when it has none (or no PNG)."""
         self._check_selected(name)
-        stems = _frame_order(list(_files(self.image_dir / name, IMAGE_SUFFIXES)))
+        stems = _frame_order(list(_files(self.image_dir / name, IMAGE_SUFFIXES)))[:: self.every]
         png = self.annotation_dir / name / f"{stems[index]}.png"
         if not png.is_file():
             return None
@@ -193,9 +199,11 @@ class MotsTextDataset:
         videos: ``None`` for every sequence of ``image_dir``, a split file or a list of names.
         image_dir: The image folder, relative to ``root``.
         annotation_dir: The folder of ``<seq>.txt`` files, relative to ``root``.
+        every: Keep every ``every``-th frame (1: all), as `MotsDataset`.
 
     Raises:
-        DatasetError: A folder is missing, or the selection names an unknown sequence.
+        DatasetError: A folder is missing, ``every`` is not a positive int, or the selection names an unknown
+            sequence.
     """
 
     kind = "MOTS txt"
@@ -206,7 +214,11 @@ class MotsTextDataset:
         videos: Selection = None,
         image_dir: str = "images",
         annotation_dir: str = "instances_txt",
+        every: int = 1,
     ) -> None:
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise DatasetError(f"{self.kind} dataset {root}: every must be a positive int, got {every!r}")
+        self.every = every
         self.root = Path(root)
         self.image_dir, self.annotation_dir = self.root / image_dir, self.root / annotation_dir
         for folder in (self.image_dir, self.annotation_dir):
@@ -227,9 +239,10 @@ class MotsTextDataset:
         return len(self._selected)
 
     def fingerprint(self, name: str) -> str:
-        """`airobject_pyg.data.video.file_stamp` of the sequence's images and txt file."""
+        """`airobject_pyg.data.video.file_stamp` of the sequence's (kept) images and txt file."""
         images, _ = self._table(name)
-        return file_stamp([*images, self.annotation_dir / f"{name}.txt"])
+        extra = f"every={self.every}" if self.every > 1 else ""
+        return file_stamp([*images, self.annotation_dir / f"{name}.txt"], extra=extra)
 
     def _table(self, name: str) -> tuple[list[Path], dict[int, list[TextObject]]]:
         if name not in self._selected:
@@ -250,7 +263,7 @@ class MotsTextDataset:
                     f"MOTS txt {text}: frame {unknown[0]} has no image in {self.image_dir / name} (frames "
                     f"{stems[0]} ... {stems[-1]}); the txt's frame numbers are the images' names"
                 )
-            self._tables[name] = ([files[stem] for stem in stems], table)
+            self._tables[name] = ([files[stem] for stem in stems[:: self.every]], table)
         return self._tables[name]
 
     def load(self, name: str) -> Video:

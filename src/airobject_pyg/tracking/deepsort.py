@@ -25,7 +25,7 @@ import torch
 
 from airobject_pyg.data.images import read_image
 from airobject_pyg.data.video import VideoDataset, fingerprint
-from airobject_pyg.features.cache import dataset_key
+from airobject_pyg.features.cache_format import dataset_key
 from airobject_pyg.io import atomic_write
 from airobject_pyg.tracking.regions import BoxMask, as_box_mask
 

@@ -76,6 +76,21 @@ def load_model(
     return TrackingModel(describer, backend, instantiate(graph), crops)
 
 
+def check_crops(method: str, crops: CropEmbedder | None, features: str) -> None:
+    """A crop method's embeddings come with the features (``crop_masked`` only with ``crops.masked=true``).
+
+    Raises:
+        ValueError: They do not (the message names the features and how to get them).
+    """
+    if method in CROP_KEYS and (crops is None or method not in crops.keys):
+        how = (
+            "features=semantic_masked (crops.masked=true)"
+            if crops is not None
+            else "features with crops (features=semantic)"
+        )
+        raise ValueError(f"method={method} needs {method} embeddings, which {features} do not give: {how}")
+
+
 def untrained_model(features: Any, graph: Any = None, method: str = "floor", device: str = "cpu") -> TrackingModel:
     """The untrained methods' model: no frame model, the features config's backend and crop embedder, the graph
     config's builder (default: Delaunay, normalised, the training default).
@@ -86,11 +101,7 @@ def untrained_model(features: Any, graph: Any = None, method: str = "floor", dev
     if not features:
         raise ValueError(f"method={method} without a checkpoint needs features=<a conf/features choice>")
     backend, crops = make_features(features)
-    if method in CROP_KEYS and crops is None:
-        raise ValueError(
-            f"method={method} needs crop embeddings: features with crops (features=semantic, or "
-            f"features/crops=lite2), got features={features.get('name')} without"
-        )
+    check_crops(method, crops, f"features={features.get('name')}")
     builder = instantiate(graph) if graph else ObjectGraphBuilder()
     return TrackingModel(StreamingDescriber(None, None, method, device=device), backend, builder, crops)
 
@@ -107,8 +118,7 @@ def tracking_model(cfg: DictConfig) -> TrackingModel | None:
     features = cfg.get("features")
     if cfg.checkpoint:
         model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16, features)
-        if cfg.method in CROP_KEYS and model.crops is None:
-            raise ValueError(f"method={cfg.method}: checkpoint={cfg.checkpoint}'s features have no crop embeddings")
+        check_crops(cfg.method, model.crops, f"checkpoint={cfg.checkpoint}'s features")
         return model
     if cfg.method in MODEL_METHODS:
         raise ValueError(f"method={cfg.method} needs checkpoint=<a trained checkpoint>")

@@ -49,8 +49,8 @@ import numpy as np
 from airobject_pyg.data.images import read_image
 from airobject_pyg.data.tracks import frame_graph
 from airobject_pyg.features.base import KeypointBackend
-from airobject_pyg.features.cache import ObjectPoints, embed_objects, object_points
 from airobject_pyg.features.crops import CropEmbedder
+from airobject_pyg.features.objects import ObjectPoints, embed_objects, object_points
 from airobject_pyg.graphs import ObjectGraphBuilder
 from airobject_pyg.tracking.association import gated_assignment
 from airobject_pyg.tracking.kalman import BoxKalman

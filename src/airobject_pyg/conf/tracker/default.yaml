@@ -7,7 +7,8 @@ checkpoint: null
 # The descriptor: temporal (streaming AirObject), single_frame (each frame's 2D descriptor), mean_of_frames (the
 # 3D baseline), floor (the mean of the object's keypoint descriptors, untrained), crop / crop_masked (the mean of
 # the object's box-crop / masked-crop embeddings from an ImageNet CNN, untrained; features with crops, e.g.
-# features=semantic), or iou (mask IoU alone: the classic baseline, no model; not for the memory).
+# features=semantic, and for crop_masked features=semantic_masked), or iou (mask IoU alone: the classic
+# baseline, no model; not for the memory).
 method: temporal
 # Frames kept per object for temporal encoders that cannot stream exactly (all but the TCN); >= 1.
 window: 16
