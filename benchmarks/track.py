@@ -31,6 +31,7 @@ import torch
 from omegaconf import OmegaConf
 
 from airobject_pyg.data.davis import DavisDataset
+from airobject_pyg.nn.temporal import FrameStats
 from airobject_pyg.sequence import collate, make_sequence
 from airobject_pyg.tracking import Association, FrameObservation, ObjectState, StreamingDescriber, Tracker
 from airobject_pyg.tracking.factory import make_tracker
@@ -67,7 +68,8 @@ def association_cost(method: str, identities: int, size=(480, 640), in_view: int
     looks = torch.from_numpy(rng.normal(size=(identities, 640)).astype(np.float32))  # each object's descriptor
 
     def observation(k: int) -> FrameObservation:
-        return FrameObservation(None, keypoint_sum=looks[k] + 0.1 * torch.randn(640))
+        keypoints = looks[k] + 0.1 * torch.randn(640)
+        return FrameObservation(None, FrameStats(None, torch.ones(1, dtype=torch.long), keypoints=keypoints[None]))
 
     def box(k: int, t: int) -> np.ndarray:
         mask = np.zeros(size, bool)
@@ -134,12 +136,12 @@ def main() -> None:
     observation = tracker.observe(images[0], masks[0][:1])[0]
     state, graphs = ObjectState(), []
     for length in range(1, 1001):
-        state.add(observation, describer.window)
+        describer.add(state, observation)
         graphs.append(observation.graph)
         if length in (1, 10, 100, 1000):
             start = time.perf_counter()
             for _ in range(20):
-                state.add(observation, describer.window)
+                describer.add(state, observation)
                 describer.describe([state])
             stream = (time.perf_counter() - start) / 20
             start = time.perf_counter()

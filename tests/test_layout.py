@@ -117,3 +117,14 @@ def test_no_two_modules_import_each_other():
 
 def test_the_cycle_finder_finds_a_lazy_circle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+ENTRY_POINTS = ("train", "evaluate", "extract", "report", "track", "memory", "track_eval")
+
+
+def test_no_module_imports_an_entry_point():
+    """The entry points stay thin and apart: none imports another, and no library module imports one."""
+    graph = import_graph()
+    entries = {f"airobject_pyg.{name}" for name in ENTRY_POINTS}
+    assert entries <= set(graph)
+    assert {module: deps & entries for module, deps in graph.items() if deps & entries} == {}

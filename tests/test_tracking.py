@@ -19,13 +19,27 @@ from test_reliability_data import davis_layout
 
 from airobject_pyg import track
 from airobject_pyg.data.davis import DavisDataset, read_annotation
+from airobject_pyg.data.tracks import frame_graph
 from airobject_pyg.data.video import DatasetError
 from airobject_pyg.features.cache import FeatureCache
 from airobject_pyg.features.crops import CROP_KEYS
+from airobject_pyg.features.objects import ObjectPoints
+from airobject_pyg.graphs import ObjectGraphBuilder
 from airobject_pyg.nn.encoder import GraphEncoder
 from airobject_pyg.nn.frame_models import AirCode
 from airobject_pyg.nn.heads import FrameHead
-from airobject_pyg.nn.temporal import TCN, AttentionTCN, MeanOfFrames
+from airobject_pyg.nn.temporal import (
+    SLP,
+    TCN,
+    AttentionTCN,
+    ConcatSLPSeqNet,
+    FrameSeqNet,
+    FrameStats,
+    MeanDescriptor,
+    MeanOfFrames,
+    TemporalGAT,
+    UniqueFeaturesTCN,
+)
 from airobject_pyg.sequence import collate, make_sequence
 from airobject_pyg.tracking import Association, FrameObservation, ObjectState, StreamingDescriber, Tracker, mask_iou
 from airobject_pyg.tracking.evaluation import (
@@ -40,6 +54,7 @@ from airobject_pyg.tracking.evaluation import (
 from airobject_pyg.tracking.factory import load_model, make_tracker
 from airobject_pyg.tracking.memory import MemoryFileError, ObjectMemory
 from airobject_pyg.tracking.regions import BoxMask
+from airobject_pyg.tracking.tracker import observe_points
 from airobject_pyg.tracking.video_io import AnnotatedVideo, read_masks, write_ids
 
 D_P, D_O = 8, 32
@@ -55,35 +70,69 @@ def small_model(temporal):
     return frame_model, randomise(temporal, seed=4).eval()
 
 
-@pytest.mark.parametrize("temporal", ["tcn", "tcn_of_frames", "mean_of_frames", "single_frame", "attention_tcn"])
-def test_streaming_descriptor_equals_the_batch_encoder(temporal):
-    encoders = {
-        "tcn": TCN(D_O),
-        "tcn_of_frames": TCN(D_O, normalize_frames=True),
-        "mean_of_frames": MeanOfFrames(D_O),
-        "attention_tcn": AttentionTCN(D_O, heads=2, attn_dim=16),
-    }
-    frame_model, encoder = small_model(encoders.get(temporal, TCN(D_O)))
-    method = temporal if temporal in ("single_frame", "mean_of_frames") else "temporal"
-    window = 3
+STREAMING = {  # method, the temporal encoder (None: the method's own pooling), whether it streams
+    "tcn": ("temporal", lambda: TCN(D_O), True),
+    "tcn_of_frames": ("temporal", lambda: TCN(D_O, normalize_frames=True), True),
+    "slp": ("temporal", lambda: SLP(D_O), True),
+    "mean_of_frames_encoder": ("temporal", lambda: MeanOfFrames(D_O), True),
+    "seqnet": ("temporal", lambda: FrameSeqNet(D_P, num_clusters=D_O // D_P, out_dim=24), True),
+    "attention_tcn": ("temporal", lambda: AttentionTCN(D_O, heads=2, attn_dim=16), False),
+    "gat": ("temporal", lambda: TemporalGAT(D_O, k=2), False),
+    "unique_features": ("temporal", lambda: UniqueFeaturesTCN(D_O), False),
+    "concat_slp_seqnet": ("temporal", lambda: ConcatSLPSeqNet(D_O, seqnet_dim=10), False),
+    "mean_of_frames": ("mean_of_frames", None, True),
+    "single_frame": ("single_frame", None, True),
+    "floor": ("floor", None, True),
+}
+
+
+def object_frames(rng: np.random.Generator, frames: int) -> list[ObjectPoints]:
+    """An object's keypoints in each frame (inside a 100 x 100 box), as the tracker observes them."""
+    out = []
+    for _ in range(frames):
+        n = int(rng.integers(5, 30))
+        keypoints = rng.uniform(0, 99, (n, 2)).astype(np.float32)
+        out.append(ObjectPoints(keypoints, rng.normal(size=(n, D_P)).astype(np.float32), (0.0, 0.0, 99.0, 99.0)))
+    return out
+
+
+@torch.no_grad()
+def batch_descriptor(method: str, frame_model, encoder, graphs) -> torch.Tensor:
+    """The batch encoders' descriptor of one object's frames (the reference)."""
+    batch = collate([make_sequence(graphs, obj=0, video=0)])
+    out = frame_model(batch)
+    if method == "temporal":
+        return encoder(out.nodes, batch, out.descriptors)[0]
+    if method == "mean_of_frames":
+        return MeanOfFrames(D_O)(None, batch, out.descriptors)[0]
+    if method == "floor":
+        return MeanDescriptor(D_P)(None, batch)[0]
+    return out.descriptors[-1]
+
+
+@pytest.mark.parametrize("name", STREAMING)
+def test_streaming_descriptor_equals_the_batch_encoder_after_every_frame(name):
+    """Through the tracker's code path (`observe_points`: the training tracks' graphs, one frame-model pass;
+    `StreamingDescriber.add` / `describe`), an object's descriptor after every frame equals the batch encoder's over
+    all its frames (over its last `window` frames for an encoder that does not stream): every temporal encoder, the
+    3D baseline, the last frame's descriptor and the floor."""
+    method, make, streams = STREAMING[name]
+    torch.manual_seed(5)
+    frame_model, encoder = small_model(make() if make is not None else TCN(D_O))
+    window, builder = 3, ObjectGraphBuilder()
     describer = StreamingDescriber(frame_model, encoder, method, window=window)
-    rng = np.random.default_rng(0)
-    graphs = [delaunay_graph(rng, int(rng.integers(5, 30))) for _ in range(7)]
-    state = ObjectState()
-    for t, g in enumerate(graphs):  # after every frame, the batch encoder's descriptor of all frames so far
-        (obs,) = describer.observe([g])
-        state.add(obs, window)
-        assert state.sum_x.shape == (D_O,) and len(state.window) <= window  # bounded, whatever it has seen
+    assert describer.exact is streams and describer.keeps_graphs is not streams
+    points = object_frames(np.random.default_rng(0), 7)
+    state, graphs = ObjectState(), []
+    for p in points:
+        (found,) = observe_points(describer, builder, [{1: p}], min_keypoints=3)
+        describer.add(state, found[1])
+        graphs.append(frame_graph(p, builder, 3))
+        assert len(state.window) <= window  # bounded, whatever it has seen
+        assert (state.pooled is not None) == (streams and method != "single_frame")
         streamed = describer.describe([state])[0]
-        seen = graphs[: t + 1]
-        seen = seen[-window:] if temporal == "attention_tcn" else seen  # not exact: its last `window` frames
-        with torch.no_grad():
-            batch = collate([make_sequence(seen, obj=0, video=0)])
-            out = frame_model(batch)
-            single = temporal == "single_frame"
-            expected = out.descriptors[-1] if single else encoder(out.nodes, batch, out.descriptors)[0]
+        expected = batch_descriptor(method, frame_model, encoder, graphs if streams else graphs[-window:])
         torch.testing.assert_close(streamed, expected, atol=1e-5, rtol=1e-4)
-    assert describer.exact == (temporal != "attention_tcn")
 
 
 class UnitDescriber:
@@ -95,14 +144,17 @@ class UnitDescriber:
     def usable(self, obs):
         return obs is not None and obs.descriptor is not None
 
+    def add(self, state, obs):
+        state.last_descriptor = obs.descriptor
+        state.frames += 1
+
     def describe(self, states):
         return torch.stack([s.last_descriptor for s in states])
 
 
 def obs(vector) -> FrameObservation:
-    return FrameObservation(
-        graph=None, sum_x=None, count=1, descriptor=F.normalize(torch.tensor(vector).float(), dim=0)
-    )
+    descriptor = F.normalize(torch.tensor(vector).float(), dim=0)
+    return FrameObservation(None, FrameStats(None, torch.ones(1, dtype=torch.long), descriptor[None]))
 
 
 def box_mask(x0: int, y0: int = 2, size: int = 6, shape=(20, 40)) -> np.ndarray:
@@ -322,7 +374,7 @@ def test_the_floor_streams_the_mean_of_all_keypoint_descriptors():
     graphs = [delaunay_graph(rng, int(rng.integers(5, 30))) for _ in range(5)]
     state = ObjectState()
     for g in graphs:
-        state.add(describer.observe([g])[0], describer.window)
+        describer.add(state, describer.observe([g])[0])
     expected = F.normalize(F.normalize(torch.cat([g.x for g in graphs]), dim=1).mean(0), dim=0)
     torch.testing.assert_close(describer.describe([state])[0], expected, atol=1e-6, rtol=1e-5)
 

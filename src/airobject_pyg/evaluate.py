@@ -6,11 +6,10 @@ import logging
 from pathlib import Path
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 from .checks import check_evaluate_config
-from .pipeline import evaluate_and_write, load_checkpoint, make_datamodule, seed_and_log
+from .pipeline import evaluate_and_write, load_describer, make_datamodule, seed_and_log
 
 log = logging.getLogger(__name__)
 
@@ -19,11 +18,12 @@ log = logging.getLogger(__name__)
 def main(cfg: DictConfig) -> dict:
     check_evaluate_config(cfg)
     seed_and_log(cfg)
-    module, features, graph = load_checkpoint(cfg)
-    module.to(torch.device(cfg.device))
-    module.describer.bf16 = bool(cfg.bf16)
-    datamodule = make_datamodule(cfg, features=features, graph=graph)
-    return evaluate_and_write(cfg, datamodule, module, Path(cfg.paths.output_dir))
+    loaded = load_describer(
+        cfg.checkpoint, device=cfg.device, bf16=cfg.bf16, features=cfg.get("features"), graph=cfg.get("graph")
+    )
+    datamodule = make_datamodule(cfg, features=loaded.features, graph=loaded.graph)
+    run_dir = Path(cfg.paths.output_dir)
+    return evaluate_and_write(cfg, datamodule, loaded.module, run_dir, describer=loaded.describer)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from torch_geometric.data import Batch
 from torch_geometric.utils import scatter
 
 from .eval.protocol import QUERY, REFERENCE, evaluate_descriptors, evaluate_scores
+from .features.crops import CROP_KEYS
 from .nn.baselines import local_matching_scores
 from .nn.encoder import inference_autocast
 from .nn.temporal import MeanDescriptor, MeanOfFrames
@@ -45,6 +46,19 @@ class Descriptors:
             self.desc[q], self.obj[q], self.video[q], self.desc[r], self.obj[r], self.video[r], negatives=negatives
         )
 
+
+MODEL_METHODS = ("temporal", "single_frame", "mean_of_frames")
+"""The methods that describe an object with a trained model: the temporal encoder (a stage-2 checkpoint), the frame
+model's descriptor of the last frame, the mean of its frames' descriptors (the 3D baseline; stage 1 or 2)."""
+UNTRAINED_METHODS = ("floor", *CROP_KEYS)
+"""The methods that need no model: the mean of the object's keypoint descriptors (`FLOOR_NAME`), of its crop
+embeddings (`CROP_FLOOR_NAMES`)."""
+DESCRIPTOR_METHODS = (*MODEL_METHODS, *UNTRAINED_METHODS)
+"""Every way to describe an object; `Describer` reports them all on evaluation items, the tracker's
+`airobject_pyg.tracking.StreamingDescriber` one of them."""
+METHODS = (*DESCRIPTOR_METHODS, "iou")
+"""The methods of the tracking commands: a descriptor, or ``iou`` (no descriptor: the overlap alone). The one list
+of method names: the configs' ``method``, the checks and the describer factory read it."""
 
 FLOOR_NAME = "baseline_mean_descriptor"
 """Results name of the untrained floor: what any trained method must beat to have learned something."""
@@ -125,12 +139,14 @@ class Describer:
         floors = (self.floor_name, *CROP_FLOOR_NAMES.values()) if self.floor_name else ()
         return tuple(n for n in (self.frame_name, self.mean_name, *floors, self.temporal_name) if n)
 
-    def for_inference(self) -> Describer:
-        """The same describer over the frame model's fast inference copy, when it has one (`AirCode`)."""
+    def for_inference(self, bf16: bool | None = None) -> Describer:
+        """The same describer over the frame model's fast inference copy, when it has one (`AirCode`), under bf16
+        autocast where ``bf16`` (None: as this one)."""
         fast = getattr(self.frame_model, "for_inference", None)
         frame_model = fast() if fast is not None else self.frame_model
+        bf16 = self.bf16 if bf16 is None else bool(bf16)
         return Describer(
-            frame_model, self.frame_name, self.temporal, self.temporal_name, self.mean_name, self.bf16, self.floor_name
+            frame_model, self.frame_name, self.temporal, self.temporal_name, self.mean_name, bf16, self.floor_name
         )
 
     @torch.no_grad()

@@ -21,6 +21,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+import airobject_pyg.config  # noqa: F401  (registers the resolvers the configs use)
 from airobject_pyg.checks import check_memory_config
 from airobject_pyg.io import remove_outputs
 from airobject_pyg.tracking import Tracker

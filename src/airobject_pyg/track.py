@@ -18,6 +18,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
+import airobject_pyg.config  # noqa: F401  (registers the resolvers the configs use)
 from airobject_pyg.checks import TRACK_OUTPUTS, check_track_config
 from airobject_pyg.data.images import read_image
 from airobject_pyg.io import remove_outputs

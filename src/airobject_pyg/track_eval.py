@@ -25,8 +25,10 @@ import numpy as np
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+import airobject_pyg.config  # noqa: F401  (registers the resolvers the configs use)
 from airobject_pyg.checks import check_track_eval_config
 from airobject_pyg.features.cache import FeatureCache
+from airobject_pyg.inference import MODEL_METHODS
 from airobject_pyg.io import remove_outputs
 from airobject_pyg.tracking import Association, Tracker
 from airobject_pyg.tracking.deepsort import DeepSortPeer, EmbeddingCache, MobileNetEmbedder
@@ -39,7 +41,6 @@ from airobject_pyg.tracking.evaluation import (
     protocol_sequences,
 )
 from airobject_pyg.tracking.factory import TrackingModel, load_model, untrained_model
-from airobject_pyg.tracking.streaming import MODEL_METHODS
 from airobject_pyg.tracking.video_io import write_json
 
 log = logging.getLogger("airobject_pyg.track_eval")

@@ -1,16 +1,22 @@
 """A trained checkpoint and the inputs it was trained on (what ``evaluate``, the notebook and the tracking commands
-load)."""
+load), and the one way from a checkpoint to a describer (`load_describer`)."""
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import lightning as L
-from omegaconf import DictConfig
+import torch
+from omegaconf import DictConfig, OmegaConf
 
 from ..checks import read_checkpoint
 from ..config import resolved
+from ..inference import DESCRIPTOR_METHODS, Describer
 from ..lightning.modules import FrameModule, SequenceModule
+from ..tracking.streaming import StreamingDescriber
 
 
 def load_checkpoint(cfg: DictConfig) -> tuple[L.LightningModule, dict, dict]:
@@ -32,3 +38,55 @@ def load_checkpoint(cfg: DictConfig) -> tuple[L.LightningModule, dict, dict]:
             f"features={features.get('name')} gives dim {features.get('dim')}: use the checkpoint's features"
         )
     return module, features, graph
+
+
+@dataclass
+class LoadedDescriber:
+    """A checkpoint's describer, with the module it came from and the features and graph configs to feed it."""
+
+    describer: Describer | StreamingDescriber
+    module: L.LightningModule
+    features: dict
+    graph: dict
+
+
+def load_describer(
+    checkpoint: str | os.PathLike,
+    method: str | None = None,
+    *,
+    device: str | torch.device = "cpu",
+    bf16: bool = False,
+    window: int = 16,
+    features: Any = None,
+    graph: Any = None,
+) -> LoadedDescriber:
+    """The describer of a checkpoint for a method, with ``bf16`` and ``device`` applied: what ``evaluate``, ``track``,
+    ``memory`` and ``track_eval`` all describe objects with.
+
+    The module is put in eval mode and moved to ``device``, and so is the describer's frame model: the module's fast
+    inference copy where it has one (`Describer.for_inference`: `AirCode.for_inference`).
+
+    Args:
+        checkpoint: A stage-1 or stage-2 checkpoint (`load_checkpoint`).
+        method: None for every method of the checkpoint on evaluation items (`Describer`, ``evaluate``), or one of
+            `airobject_pyg.inference.DESCRIPTOR_METHODS` for a tracker (`StreamingDescriber`).
+        device: Where the networks run.
+        bf16: Run the encoders under bf16 autocast.
+        window: Frames kept per object by a temporal encoder that does not stream (tracking).
+        features, graph: Configs to use instead of the checkpoint's (`load_checkpoint` checks them).
+
+    Raises:
+        ValueError: An unknown method, or one the checkpoint cannot describe (`StreamingDescriber`).
+    """
+    if method is not None and method not in DESCRIPTOR_METHODS:
+        raise ValueError(f"method must be None (every method) or one of {DESCRIPTOR_METHODS}, got {method!r}")
+    cfg = OmegaConf.create({"checkpoint": str(checkpoint), "features": resolved(features), "graph": resolved(graph)})
+    module, features, graph = load_checkpoint(cfg)
+    describer = module.eval().describer.for_inference(bf16=bf16)  # folded where the checkpoint was read
+    module.to(device)
+    describer.frame_model.to(device)
+    if method is not None:
+        describer = StreamingDescriber(
+            describer.frame_model, getattr(module, "temporal", None), method, window, device, bf16
+        )
+    return LoadedDescriber(describer, module, features, graph)

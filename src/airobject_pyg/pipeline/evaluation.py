@@ -12,18 +12,23 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..config import resolved
 from ..eval.plots import plot_pr_curves, write_results
-from ..inference import local_matching
+from ..inference import Describer, local_matching
 from ..lightning.datamodule import VideoObjectDataModule
 
 log = logging.getLogger(__name__)
 
 
 def evaluate(
-    cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, split: str = "test"
+    cfg: DictConfig,
+    datamodule: VideoObjectDataModule,
+    module: L.LightningModule,
+    split: str = "test",
+    describer: Describer | None = None,
 ) -> dict:
-    """Every method of a trained module on a split, per evaluation sequence length (docs/METHOD.md 3)."""
+    """Every method of a trained module on a split, per evaluation sequence length (docs/METHOD.md 3), described by
+    ``describer`` (`load_describer`'s; None: the module's own, `Describer.for_inference`)."""
     module.eval()
-    describer = module.describer.for_inference()
+    describer = describer if describer is not None else module.describer.for_inference()
     device = next(module.parameters()).device
     seq_lens = cfg.eval.seq_len if OmegaConf.is_list(cfg.eval.seq_len) else [cfg.eval.seq_len]
     results: dict[str, dict] = {}
@@ -40,11 +45,16 @@ def evaluate(
 
 
 def evaluate_and_write(
-    cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, run_dir: Path, split: str = "test"
+    cfg: DictConfig,
+    datamodule: VideoObjectDataModule,
+    module: L.LightningModule,
+    run_dir: Path,
+    split: str = "test",
+    describer: Describer | None = None,
 ) -> dict:
-    """Evaluate and write ``results.json`` and ``pr_curve.png`` into the run directory (process 0 only: under DDP
-    every process evaluates, and gets the same numbers)."""
-    results = evaluate(cfg, datamodule, module, split)
+    """Evaluate (`evaluate`) and write ``results.json`` and ``pr_curve.png`` into the run directory (process 0 only:
+    under DDP every process evaluates, and gets the same numbers)."""
+    results = evaluate(cfg, datamodule, module, split, describer)
     if rank_zero_only.rank != 0:
         return results
     meta = {

@@ -1,5 +1,6 @@
 """The model of the tracking commands, built in one place: ``track``, ``memory`` and ``track_eval`` call
-`load_model` (or `tracker_maker`), so a setting such as ``bf16`` or ``device`` reaches the describer in all three.
+`load_model` (or `tracker_maker`), which builds a checkpoint's describer with `airobject_pyg.pipeline.load_describer`
+(as ``evaluate`` does), so a setting such as ``bf16`` or ``device`` reaches the describer in all four.
 
 A checkpoint brings its keypoint backend, crop embedder and graph builder (its features and graph configs); the
 untrained methods (``floor``, ``crop``, ``crop_masked``) run without one on the ``features`` config given
@@ -15,13 +16,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from airobject_pyg.features.base import KeypointBackend
 from airobject_pyg.features.crops import CROP_KEYS, CropEmbedder
 from airobject_pyg.graphs import ObjectGraphBuilder
-from airobject_pyg.pipeline import load_checkpoint, make_features
-from airobject_pyg.tracking.streaming import MODEL_METHODS, StreamingDescriber
+from airobject_pyg.inference import MODEL_METHODS
+from airobject_pyg.pipeline import load_describer, make_features
+from airobject_pyg.tracking.streaming import StreamingDescriber
 from airobject_pyg.tracking.tracker import Tracker
 
 
@@ -44,36 +46,21 @@ def load_model(
     bf16: bool = False,
     features: Any = None,
 ) -> TrackingModel:
-    """Read a checkpoint (stage 2, or stage 1 for the single-frame methods) for tracking.
-
-    The frame model is its fast inference copy (`AirCode.for_inference` where it has one); the networks are moved
-    to ``device``.
+    """A checkpoint (stage 2, or stage 1 for the single-frame methods) for tracking: its describer for ``method``
+    (`airobject_pyg.pipeline.load_describer`: the fast inference copy of the frame model, on ``device``, under bf16
+    autocast where ``bf16``), with the backend, crop embedder and graph builder of its features and graph configs.
 
     Args:
         checkpoint: The checkpoint file.
-        method: The describer's method (`airobject_pyg.tracking.streaming.METHODS`).
-        window: Frames kept per object by temporal encoders that cannot stream exactly.
+        method: The describer's method (`airobject_pyg.inference.DESCRIPTOR_METHODS`).
+        window: Frames kept per object by temporal encoders that cannot stream.
         device: Where the networks run.
         bf16: Run the frame model under bf16 autocast (`StreamingDescriber`).
         features: A features config to use instead of the checkpoint's (checked to be of its width).
-
-    Returns:
-        The describer, keypoint backend, graph builder and crop embedder (the checkpoint's features' ``crops``).
     """
-    cfg = OmegaConf.create({"checkpoint": str(checkpoint), "features": features})
-    module, features, graph = load_checkpoint(cfg)
-    module.eval().to(device)
-    fast = getattr(module.frame_model, "for_inference", None)
-    describer = StreamingDescriber(
-        fast() if fast is not None else module.frame_model,
-        getattr(module, "temporal", None),
-        method,
-        window,
-        device,
-        bf16,
-    )
-    backend, crops = make_features(features)
-    return TrackingModel(describer, backend, instantiate(graph), crops)
+    loaded = load_describer(checkpoint, method, device=device, bf16=bf16, window=window, features=features)
+    backend, crops = make_features(loaded.features)
+    return TrackingModel(loaded.describer, backend, instantiate(loaded.graph), crops)
 
 
 def check_crops(method: str, crops: CropEmbedder | None, features: str) -> None:

@@ -1,19 +1,22 @@
 """Streaming object descriptors: an object's state absorbs one frame at a time.
 
-For the pooled TCN (docs/METHOD.md 1.6) an object's descriptor depends on its frames only through the sum of all
-their nodes' structural features and the node count, so the state holds those two and a new frame costs the same
-whatever the object has seen: the descriptor equals the batch encoder's over all the object's frames, exactly. The
-3D baseline streams the same way (the running sum of the frames' 2D descriptors), as does the frame-normalised TCN
-(``normalize_frames``: the running sum of its per-frame unit terms), the untrained floor (the sum of the unit
-keypoint descriptors) and the crop embeddings (the sum of the unit per-frame embeddings), and a single-frame method
-needs only the last frame. Temporal encoders that cannot stream exactly (attention TCN, temporal GAT, SLP, unique
-features, SeqNet) keep the graphs of the object's last ``window`` frames and run the encoder over them: a bounded
-cost, and the descriptor of those frames only.
+The descriptors come from the encoders' own pooling (`airobject_pyg.nn.temporal.pooled.PooledEncoder`): a frame's
+objects are observed in one batched pass of the frame model, which gives each object its row of the frame's
+statistics (`FrameStats`: the sum of its nodes' ``x_s``, its node count, its 2D descriptor, its keypoints); an
+object's state starts as ``encoder.init_state(1, device)``, absorbs each frame by ``encoder.update(state, row)`` in
+constant time whatever it has seen, and ``encoder.readout(state)`` is its descriptor: after every frame the batch
+encoder's over all the frames it has absorbed (tests/test_tracking.py). That covers the temporal encoders that
+stream (``streams``: the TCN in both forms, SLP, the 3D baseline, SeqNet of kernel 1), ``mean_of_frames`` (the 3D
+baseline, `MeanOfFrames`) and ``floor`` (the untrained floor, `MeanDescriptor`). The crop methods keep the running
+sum of the unit per-frame embeddings (the crop floors' mean, `airobject_pyg.inference.mean_of_frame_rows`), and
+``single_frame`` needs only the last frame. Temporal encoders that cannot stream (attention TCN, temporal GAT,
+unique features, SLP & SeqNet, SeqNet with a longer filter) keep the graphs of the object's last ``window`` frames
+and run the frame model and encoder over them: a bounded cost, and the descriptor of those frames only.
 
 What each method needs of a frame (`StreamingDescriber.usable`): the model's methods and the floor a graph (enough
 keypoints in the mask), the crop methods the frame's crop embedding (`airobject_pyg.features.crops`), which every
 non-empty mask has. The untrained methods (``floor``, ``crop``, ``crop_masked``) need no model: a describer without
-a frame model offers them alone.
+a frame model offers them alone. The method names are `airobject_pyg.inference.METHODS`.
 """
 
 from __future__ import annotations
@@ -26,78 +29,57 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torch_geometric.data import Data
-from torch_geometric.utils import scatter
 
 from airobject_pyg.features.crops import CROP_KEYS
+from airobject_pyg.inference import DESCRIPTOR_METHODS, MODEL_METHODS
 from airobject_pyg.nn.encoder import inference_autocast
-from airobject_pyg.nn.temporal import TCN, MeanOfFrames
-from airobject_pyg.sequence import collate, make_sequence, total_frames
-
-MODEL_METHODS = ("temporal", "single_frame", "mean_of_frames")
-"""The methods that need a trained frame model (and ``temporal`` its temporal encoder)."""
-METHODS = (*MODEL_METHODS, "floor", *CROP_KEYS)
-
-
-def _add(total: Tensor | None, term: Tensor | None) -> Tensor | None:
-    if term is None:
-        return total
-    return term.clone() if total is None else total + term
+from airobject_pyg.nn.node_features import NodeFeatures
+from airobject_pyg.nn.temporal import MeanDescriptor, MeanOfFrames, PooledEncoder
+from airobject_pyg.nn.temporal.stats import FrameStats, frame_stats
+from airobject_pyg.sequence import collate, make_sequence
 
 
 @dataclass
 class FrameObservation:
-    """What one frame tells about one object: its graph, the frozen frame model's outputs and its crop embeddings.
+    """What one frame tells about one object: its graph, its row of the frame's statistics and its crop embeddings.
 
     Attributes:
-        graph: The object's graph in the frame (None when too few keypoints fall in its mask).
-        sum_x: ``[D_o]`` sum of its nodes' structural features ``x_s`` (None without a graph, a frame model, or for
-            frame models without nodes).
-        count: Its node count.
-        descriptor: ``[D]`` the frame model's unit descriptor (the 2D baseline; None without a graph or a model).
-        keypoint_sum: ``[D_p]`` sum of its L2-normalised keypoint descriptors (the untrained floor's state).
-        frame_unit: ``[D_o]`` the frame-normalised TCN's term for this frame (`TCN.frame_units`; None otherwise).
+        graph: The object's graph in the frame (None when too few keypoints fall in its mask, or when the describer
+            does not keep graphs).
+        stats: Its row of the frame's `FrameStats` (one row: ``sums`` None without a frame model or for frame
+            models without nodes, ``descriptors`` None without a frame model); None without a graph.
         embeddings: The unit crop embeddings by name (`CROP_KEYS`, ``[C]`` each), empty without a crop embedder.
     """
 
     graph: Data | None
-    sum_x: Tensor | None = None
-    count: int = 0
-    descriptor: Tensor | None = None
-    keypoint_sum: Tensor | None = None
-    frame_unit: Tensor | None = None
+    stats: FrameStats | None = None
     embeddings: dict[str, Tensor] = field(default_factory=dict)
+
+    @property
+    def descriptor(self) -> Tensor | None:
+        """``[D]`` the frame model's unit descriptor of the object (None without a graph or a model)."""
+        if self.stats is None or self.stats.descriptors is None:
+            return None
+        return self.stats.descriptors[0]
 
 
 @dataclass
 class ObjectState:
-    """An object's running state (see the module docstring); ``frames`` counts the frames it has absorbed."""
+    """An object's running state (see the module docstring); ``frames`` counts the frames it has absorbed.
 
-    sum_x: Tensor | None = None
-    count: int = 0
-    descriptor_sum: Tensor | None = None
-    keypoint_sum: Tensor | None = None
-    frame_unit_sum: Tensor | None = None
+    Attributes:
+        pooled: ``[1, S + 1]`` the pooled encoder's state (`PooledEncoder.init_state`), None before the first
+            frame with a graph and for the methods that do not pool.
+        embedding_sums: The running sums of the unit crop embeddings, by name.
+        last_descriptor: The last frame's 2D descriptor (``single_frame``).
+        window: The graphs of the last frames, for temporal encoders that do not stream.
+    """
+
+    pooled: Tensor | None = None
     embedding_sums: dict[str, Tensor] = field(default_factory=dict)
     last_descriptor: Tensor | None = None
     frames: int = 0
     window: deque = field(default_factory=deque)
-
-    def add(self, obs: FrameObservation, window: int) -> None:
-        """Absorb one frame (constant cost)."""
-        self.sum_x = _add(self.sum_x, obs.sum_x)
-        self.count += obs.count
-        self.descriptor_sum = _add(self.descriptor_sum, obs.descriptor)
-        self.keypoint_sum = _add(self.keypoint_sum, obs.keypoint_sum)
-        self.frame_unit_sum = _add(self.frame_unit_sum, obs.frame_unit)
-        for key, embedding in obs.embeddings.items():
-            self.embedding_sums[key] = _add(self.embedding_sums.get(key), embedding)
-        if obs.descriptor is not None:
-            self.last_descriptor = obs.descriptor
-        self.frames += 1
-        if obs.graph is not None:
-            self.window.append(obs.graph)
-            while len(self.window) > window:
-                self.window.popleft()
 
 
 class StreamingDescriber:
@@ -107,12 +89,12 @@ class StreamingDescriber:
         frame_model: The frozen stage-1 model (eval mode; `AirCode` or `NetVLADFrames`), or None for the untrained
             methods alone.
         temporal: The stage-2 temporal encoder, or None (then not ``temporal``).
-        method: ``"temporal"`` (the temporal encoder: exact streaming for the TCN, a window of frames for the
-            others), ``"single_frame"`` (the last frame's 2D descriptor, the authors' ``airobj_single_frame``),
+        method: ``"temporal"`` (the temporal encoder: exact streaming where it ``streams``, a window of frames for
+            the others), ``"single_frame"`` (the last frame's 2D descriptor, the authors' ``airobj_single_frame``),
             ``"mean_of_frames"`` (the 3D baseline), ``"floor"`` (the untrained floor: the mean of all the object's
             L2-normalised keypoint descriptors, exact), ``"crop"`` / ``"crop_masked"`` (the mean of the object's
             unit box-crop / masked-crop embeddings: an ImageNet CNN's appearance, untrained, as DeepSORT's).
-        window: Frames kept per object for temporal encoders that cannot stream exactly.
+        window: Frames kept per object for temporal encoders that cannot stream.
         device: Where the networks run (and the states are kept).
         bf16: Run the frame model's dense products in bfloat16 (`inference_autocast`); states stay float32.
     """
@@ -126,8 +108,8 @@ class StreamingDescriber:
         device: str | torch.device = "cpu",
         bf16: bool = False,
     ) -> None:
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if method not in DESCRIPTOR_METHODS:
+            raise ValueError(f"method must be one of {DESCRIPTOR_METHODS}, got {method!r}")
         if method == "temporal" and temporal is None:
             raise ValueError("method 'temporal' needs a temporal encoder (a stage-2 checkpoint)")
         if method in MODEL_METHODS and frame_model is None:
@@ -140,17 +122,32 @@ class StreamingDescriber:
         self.window = window
         self.device = torch.device(device)
         self.bf16 = bool(bf16)
+        self._encoder: PooledEncoder | None = self.temporal if method == "temporal" and self.exact else None
+
+    def for_method(self, method: str) -> StreamingDescriber:
+        """A describer of another method over the same networks, device and settings."""
+        return type(self)(self.frame_model, self.temporal, method, self.window, self.device, self.bf16)
 
     @property
     def exact(self) -> bool:
         """Whether the descriptor covers every frame the object has absorbed (else its last ``window`` frames)."""
-        return self.method != "temporal" or type(self.temporal) in (TCN, MeanOfFrames)
+        return self.method != "temporal" or bool(self.temporal.streams)
 
     @property
     def keeps_graphs(self) -> bool:
-        """Whether observations keep their graphs: the states of a temporal encoder that does not stream exactly
-        keep those of their last frames."""
-        return self.temporal is not None and type(self.temporal) not in (TCN, MeanOfFrames)
+        """Whether observations keep their graphs: the states of a temporal encoder that does not stream keep those
+        of their last frames."""
+        return not self.exact
+
+    def pooling(self, stats: FrameStats) -> PooledEncoder | None:
+        """The pooled encoder of the method (`PooledEncoder`), None for ``single_frame``, the crop methods and a
+        temporal encoder that does not stream; the floor's and the 3D baseline's are built at the first frame's
+        statistics, which give their widths."""
+        if self._encoder is None and self.method == "floor":
+            self._encoder = MeanDescriptor(stats.keypoints.shape[1]).to(self.device)
+        elif self._encoder is None and self.method == "mean_of_frames":
+            self._encoder = MeanOfFrames(stats.descriptors.shape[1]).to(self.device)
+        return self._encoder
 
     def usable(self, obs: FrameObservation | None) -> bool:
         """Whether an observation carries what this method describes (see the module docstring)."""
@@ -159,13 +156,14 @@ class StreamingDescriber:
         if self.method in CROP_KEYS:
             return self.method in obs.embeddings
         if self.method == "floor":
-            return obs.keypoint_sum is not None
+            return obs.stats is not None
         return obs.descriptor is not None
 
     @torch.no_grad()
     def observe(self, graphs: list[Data]) -> list[FrameObservation]:
-        """One batched pass of the frame model over object graphs (those of one frame, or of many); the graphs'
-        crop embeddings (``crop``, ``crop_masked`` ``[1, C]``, as the feature cache attaches them) are carried over.
+        """One batched pass of the frame model over object graphs (those of one frame, or of many): each graph's
+        row of the statistics (`frame_stats`, in float32); the graphs' crop embeddings (``crop``, ``crop_masked``
+        ``[1, C]``, as the feature cache attaches them) are carried over.
 
         Shapes:
             Returns one observation per graph, tensors on the describer's device.
@@ -173,29 +171,17 @@ class StreamingDescriber:
         if not graphs:
             return []
         batch = collate([make_sequence([g], obj=0, video=0) for g in graphs]).to(self.device)
-        frames = total_frames(batch)
-        counts = torch.bincount(batch.frame, minlength=frames).tolist()
-        keypoints = scatter(F.normalize(batch.x.float(), dim=1), batch.frame, dim=0, dim_size=frames, reduce="sum")
         embeddings = {key: batch[key].float() for key in CROP_KEYS if key in batch}
-        sums = descriptors = units = None
+        nodes = descriptors = None
         if self.frame_model is not None:
             with inference_autocast(self.bf16, self.device.type):
                 out = self.frame_model(batch)
             descriptors = out.descriptors.float()
             if out.nodes is not None:
-                sums = scatter(out.nodes.x_s.float(), batch.frame, dim=0, dim_size=frames, reduce="sum")
-            units = self.temporal.frame_units(sums) if self._frame_normalised_tcn else None
+                nodes = NodeFeatures(out.nodes.x_s.float(), out.nodes.x_l.float())
+        stats = frame_stats(batch, nodes, descriptors, keypoints=True)
         return [
-            FrameObservation(
-                g,
-                None if sums is None else sums[i],
-                counts[i],
-                None if descriptors is None else descriptors[i],
-                keypoints[i],
-                None if units is None else units[i],
-                {key: e[i] for key, e in embeddings.items()},
-            )
-            for i, g in enumerate(graphs)
+            FrameObservation(g, stats[i], {key: e[i] for key, e in embeddings.items()}) for i, g in enumerate(graphs)
         ]
 
     def observe_embeddings(self, embeddings: dict[str, np.ndarray]) -> FrameObservation:
@@ -203,34 +189,41 @@ class StreamingDescriber:
         tensors = {k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in embeddings.items()}
         return FrameObservation(None, embeddings=tensors)
 
-    @property
-    def _frame_normalised_tcn(self) -> bool:
-        return self.method == "temporal" and type(self.temporal) is TCN and self.temporal.normalize_frames
+    @torch.no_grad()
+    def add(self, state: ObjectState, obs: FrameObservation) -> None:
+        """Absorb one frame into an object's state (constant cost; the window's graphs bounded by ``window``)."""
+        if obs.stats is not None:
+            encoder = self.pooling(obs.stats)
+            if encoder is not None:
+                if state.pooled is None:
+                    state.pooled = encoder.init_state(1, self.device)
+                state.pooled = encoder.update(state.pooled, obs.stats)
+            if obs.descriptor is not None:
+                state.last_descriptor = obs.descriptor
+        for key, embedding in obs.embeddings.items():
+            total = state.embedding_sums.get(key)
+            state.embedding_sums[key] = embedding.clone() if total is None else total + embedding
+        state.frames += 1
+        if obs.graph is not None:
+            state.window.append(obs.graph)
+            while len(state.window) > self.window:
+                state.window.popleft()
 
     @torch.no_grad()
     def describe(self, states: list[ObjectState]) -> Tensor:
-        """The current unit descriptors ``[len(states), D]`` of objects (each has absorbed at least one frame)."""
+        """The current unit descriptors ``[len(states), D]`` of objects (each has absorbed a frame that this method
+        reads)."""
         if not states:
             raise ValueError("describe needs at least one object state")
         if self.method == "single_frame":
             return torch.stack([s.last_descriptor for s in states])
-        if self.method == "floor":
-            return F.normalize(torch.stack([s.keypoint_sum for s in states]), dim=1)
         if self.method in CROP_KEYS:
             return F.normalize(torch.stack([s.embedding_sums[self.method] for s in states]), dim=1)
-        # Exact types, as `exact` says: a subclass may compute something the running sums do not give.
-        if self.method == "mean_of_frames" or type(self.temporal) is MeanOfFrames:
-            return F.normalize(torch.stack([s.descriptor_sum for s in states]), dim=1)
-        if self._frame_normalised_tcn:  # the mean of the per-frame unit terms, kept as a running sum
-            return F.normalize(torch.stack([s.frame_unit_sum for s in states]), dim=1)
-        if type(self.temporal) is TCN:
-            sums = torch.stack([s.sum_x for s in states])
-            counts = torch.tensor([s.count for s in states], device=sums.device)
-            sequence = torch.arange(len(states), device=sums.device)
-            return self.temporal.from_frame_sums(sums, counts, None, sequence, len(states))
+        if self._encoder is not None:
+            return self._encoder.readout(torch.cat([s.pooled for s in states]))
         sequences = [make_sequence(list(s.window), obj=0, video=0) for s in states]
         batch = collate(sequences).to(self.device)
         with inference_autocast(self.bf16, self.device.type):
             out = self.frame_model(batch)
-            fd = out.descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
+            fd = out.descriptors if self.temporal.uses_frame_descriptors else None
             return self.temporal(out.nodes, batch, fd).float()

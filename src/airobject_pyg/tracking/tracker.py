@@ -38,7 +38,6 @@ identities.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import enum
 import os
@@ -52,12 +51,12 @@ from airobject_pyg.features.base import KeypointBackend
 from airobject_pyg.features.crops import CropEmbedder
 from airobject_pyg.features.objects import ObjectPoints, embed_objects, object_points
 from airobject_pyg.graphs import ObjectGraphBuilder
+from airobject_pyg.inference import METHODS
 from airobject_pyg.tracking.association import gated_assignment
 from airobject_pyg.tracking.kalman import BoxKalman
 from airobject_pyg.tracking.regions import BoxMask, as_box_mask, box_iou, mask_iou
-from airobject_pyg.tracking.streaming import METHODS, FrameObservation, ObjectState, StreamingDescriber
+from airobject_pyg.tracking.streaming import FrameObservation, ObjectState, StreamingDescriber
 
-TRACK_METHODS = (*METHODS, "iou")
 OVERLAPS = ("mask", "box")
 
 
@@ -223,7 +222,8 @@ class Tracker:
         describer: Streaming descriptors (`StreamingDescriber`); None for ``method="iou"``.
         backend: The keypoint backend the descriptors are made of (None for ``method="iou"``).
         builder: The object graph builder.
-        method: The descriptor, one of `TRACK_METHODS` (the describer's method is set to it).
+        method: The descriptor, one of `airobject_pyg.inference.METHODS` (a describer of another method is
+            replaced by its `StreamingDescriber.for_method`: the same networks).
         association: The settings (`Association`).
         min_keypoints: Objects with fewer keypoints have no graph.
         crops: The crop embedder the descriptors need (the crop methods, and models trained with crop embeddings;
@@ -240,13 +240,13 @@ class Tracker:
         min_keypoints: int = 3,
         crops: CropEmbedder | None = None,
     ) -> None:
-        if method not in TRACK_METHODS:
-            raise ValueError(f"method must be one of {TRACK_METHODS}, got {method!r}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if method != "iou":
             if describer is None:
                 raise ValueError(f"method {method!r} needs a StreamingDescriber")
-            describer = copy.copy(describer)  # the networks are shared; the method is this tracker's
-            describer.method = method
+            if describer.method != method:
+                describer = describer.for_method(method)
         if isinstance(min_keypoints, bool) or not isinstance(min_keypoints, int) or min_keypoints < 1:
             raise ValueError(f"min_keypoints must be an integer >= 1, got {min_keypoints!r}")
         self.describer, self.backend, self.builder, self.crops = describer, backend, builder, crops
@@ -338,7 +338,7 @@ class Tracker:
         states = []
         for i in rows:
             state = ObjectState()
-            state.add(observations[i], self.describer.window)
+            self.describer.add(state, observations[i])
             states.append(state)
         described = self.describer.describe(states).float().cpu().numpy()
         out = np.zeros((len(observations), described.shape[1]), np.float32)
@@ -442,7 +442,7 @@ class Tracker:
                 continue
             track = Track(0, TENTATIVE, mask, BoxKalman(mask.box))
             if self.method != "iou":
-                track.state.add(observations[i], self.describer.window)
+                self.describer.add(track.state, observations[i])
             self._confirm_if_due(track, t)
             seen.add(id(track))
             if track.id:
@@ -528,7 +528,7 @@ class Tracker:
         track.mask, track.missed = mask, 0
         track.hits += 1
         if obs is not None:
-            track.state.add(obs, self.describer.window)
+            self.describer.add(track.state, obs)
             track.descriptor = None
         if track.id:
             if track.status is not ACTIVE:
