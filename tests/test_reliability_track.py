@@ -726,3 +726,13 @@ def test_the_tracking_commands_are_hydra_apps_with_an_overwrite_switch(name, tmp
     cfg = compose_config(name, [], tmp_path, tiny_home)
     assert cfg.overwrite is False and "paths" in cfg
     assert hasattr(getattr(airobject_pyg, name).main, "__wrapped__")  # hydra.main
+
+
+def test_track_eval_describes_with_the_masked_crops_too(tmp_path, tiny_home):
+    """track_eval's default features are semantic with the masked crop (crop_masked is a row); everything else is
+    features=semantic's, and features=semantic keeps the box crop alone."""
+    default = compose_config("track_eval", [], tmp_path / "a", tiny_home).features
+    semantic = compose_config("track_eval", ["features=semantic"], tmp_path / "b", tiny_home).features
+    assert default.crops.masked is True and semantic.crops.masked is False
+    default.crops.masked = False
+    assert default == semantic

@@ -75,6 +75,22 @@ def test_the_mots_txt_gives_the_masks_and_ignore_regions_of_the_pngs(tmp_path):
     assert MotsTextDataset(root).fingerprint("0002") != MotsDataset(root).fingerprint("0002")
 
 
+def test_both_mots_readers_keep_every_other_frame_alike(tmp_path):
+    root = mots_sequence(tmp_path, frames=5)
+    full, png, txt = MotsDataset(root), MotsDataset(root, every=2), MotsTextDataset(root, every=2)
+    kept = [f.image_path for f in full.load("0002").frames][::2]
+    for reader in (png, txt):
+        video = reader.load("0002")
+        assert [f.image_path for f in video.frames] == kept
+        assert reader.fingerprint("0002") != type(reader)(root).fingerprint("0002")
+    for t, (a, b) in enumerate(zip(png.load("0002").frames, txt.load("0002").frames)):
+        assert sorted(a.masks) == sorted(b.masks) and all(np.array_equal(a.masks[k], b.masks[k]) for k in a.masks)
+        assert np.array_equal(png.ignore_region("0002", t), txt.ignore_region("0002", t))
+        assert np.array_equal(png.ignore_region("0002", t), full.ignore_region("0002", 2 * t))
+    with pytest.raises(DatasetError, match="every must be a positive int, got 0"):
+        MotsTextDataset(root, every=0)
+
+
 def test_bad_mots_txt_lines_are_named(tmp_path):
     root = mots_sequence(tmp_path)
     text = root / "instances_txt" / "0002.txt"
