@@ -30,7 +30,7 @@ from airobject_pyg.checks import check_track_eval_config
 from airobject_pyg.features.cache import FeatureCache
 from airobject_pyg.inference import MODEL_METHODS
 from airobject_pyg.io import remove_outputs
-from airobject_pyg.tracking import Association, Tracker
+from airobject_pyg.tracking import Association
 from airobject_pyg.tracking.deepsort import DeepSortPeer, EmbeddingCache, MobileNetEmbedder
 from airobject_pyg.tracking.evaluation import (
     PROTOCOLS,
@@ -40,7 +40,7 @@ from airobject_pyg.tracking.evaluation import (
     ground_truth,
     protocol_sequences,
 )
-from airobject_pyg.tracking.factory import TrackingModel, load_model, untrained_model
+from airobject_pyg.tracking.factory import TrackingModel, load_model, trackers, untrained_model
 from airobject_pyg.tracking.video_io import write_json
 
 log = logging.getLogger("airobject_pyg.track_eval")
@@ -114,13 +114,10 @@ def observations(cfg: DictConfig, model: TrackingModel, sets: Sets) -> Observati
 
 def evaluate_method(cfg: DictConfig, method: str, model: TrackingModel | None, cache, sets: Sets) -> dict:
     """Choose a method's settings on the val sets, then score every set with them."""
-    describer = model.describer if model is not None else None
     observe = cache.get if cache is not None else None
 
     def make(association: Association):
-        return functools.partial(
-            Tracker, describer, None, None, method=method, association=association, min_keypoints=cfg.min_keypoints
-        )
+        return trackers(model, method, association, cfg.min_keypoints)
 
     def val_score(association: Association) -> tuple[bool, float]:
         scores = sets.score(make(association), observe, "val").values()

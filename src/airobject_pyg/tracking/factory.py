@@ -24,7 +24,7 @@ from airobject_pyg.graphs import ObjectGraphBuilder
 from airobject_pyg.inference import MODEL_METHODS
 from airobject_pyg.pipeline import load_describer, make_features
 from airobject_pyg.tracking.streaming import StreamingDescriber
-from airobject_pyg.tracking.tracker import Tracker
+from airobject_pyg.tracking.tracker import Association, Tracker
 
 
 @dataclass
@@ -112,15 +112,10 @@ def tracking_model(cfg: DictConfig) -> TrackingModel | None:
     return untrained_model(features, cfg.get("graph"), cfg.method, cfg.device)
 
 
-def tracker_maker(cfg: DictConfig) -> Callable[[], Tracker]:
-    """Fresh trackers (one per video) of a config's ``checkpoint`` (or ``features``), ``method``, ``association``,
-    ``window``, ``min_keypoints``, ``device`` and ``bf16``; the checkpoint is read once, here.
-
-    Raises:
-        ValueError: As `tracking_model`.
-    """
-    association = instantiate(cfg.association)
-    model = tracking_model(cfg)
+def trackers(
+    model: TrackingModel | None, method: str, association: Association, min_keypoints: int = 3
+) -> Callable[[], Tracker]:
+    """Fresh trackers (one per video) of a model (None for ``method="iou"``), a method and association settings."""
     if model is None:
         return functools.partial(Tracker, None, None, None, method="iou", association=association)
     return functools.partial(
@@ -128,11 +123,21 @@ def tracker_maker(cfg: DictConfig) -> Callable[[], Tracker]:
         model.describer,
         model.backend,
         model.builder,
-        method=cfg.method,
+        method=method,
         association=association,
-        min_keypoints=cfg.min_keypoints,
+        min_keypoints=min_keypoints,
         crops=model.crops,
     )
+
+
+def tracker_maker(cfg: DictConfig) -> Callable[[], Tracker]:
+    """Fresh trackers (`trackers`) of a config's ``checkpoint`` (or ``features``), ``method``, ``association``,
+    ``window``, ``min_keypoints``, ``device`` and ``bf16``; the checkpoint is read once, here.
+
+    Raises:
+        ValueError: As `tracking_model`.
+    """
+    return trackers(tracking_model(cfg), cfg.method, instantiate(cfg.association), cfg.min_keypoints)
 
 
 def make_tracker(cfg: DictConfig) -> Tracker:
