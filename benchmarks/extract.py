@@ -29,7 +29,7 @@ import cv2
 
 from airobject_pyg.data.davis import DavisDataset
 from airobject_pyg.features import SIFT, FeatureCache, XFeat, object_points
-from airobject_pyg.features.cache import embed_objects
+from airobject_pyg.features.objects import embed_objects
 from airobject_pyg.graphs import ObjectGraphBuilder
 
 DEFAULT_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "davis2017_multi"

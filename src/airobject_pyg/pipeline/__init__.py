@@ -8,14 +8,15 @@
   (`evaluate`, `evaluate_negatives`, `write_evaluation`, `evaluate_and_write`);
 - `run`: a whole training run, as ``train`` does it (`train_and_evaluate`);
 - `checkpoints`: a trained checkpoint and the features and graph configs to evaluate it with (`load_checkpoint`),
-  and the one a finished run kept for a stage (`kept_checkpoint`);
+  its describer for a method, bf16 and device applied (`load_describer`: evaluation and tracking alike), and the
+  checkpoint a finished run kept for a stage (`kept_checkpoint`);
 - `extraction`: a config's splits into the feature cache (`extract_splits`);
 - `ablation`: the ablation sweep, training and evaluation runs per variant and seed (`run_sweep`).
 """
 
 from ..config import resolved
 from .ablation import run_sweep
-from .checkpoints import kept_checkpoint, load_checkpoint
+from .checkpoints import LoadedDescriber, kept_checkpoint, load_checkpoint, load_describer
 from .data import make_datamodule, make_features
 from .evaluation import evaluate, evaluate_and_write, evaluate_negatives, write_evaluation
 from .extraction import extract_splits
@@ -24,6 +25,7 @@ from .stages import fit_stage, fit_stage0, fit_stage1, fit_stage2, frame_start_i
 from .trainer import make_trainer, seed_and_log
 
 __all__ = [
+    "LoadedDescriber",
     "evaluate",
     "evaluate_and_write",
     "evaluate_negatives",
@@ -35,6 +37,7 @@ __all__ = [
     "frame_start_is_candidate",
     "kept_checkpoint",
     "load_checkpoint",
+    "load_describer",
     "make_datamodule",
     "make_features",
     "make_trainer",

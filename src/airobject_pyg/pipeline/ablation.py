@@ -20,7 +20,6 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
@@ -28,7 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..checks import check_ablate_config, check_evaluate_config
 from ..config import CONFIG_DIR, resolved
 from ..io import atomic_write
-from .checkpoints import kept_checkpoint, load_checkpoint
+from .checkpoints import kept_checkpoint, load_describer
 from .data import make_datamodule
 from .evaluation import evaluate_negatives, write_evaluation
 from .run import train_and_evaluate
@@ -127,10 +126,16 @@ def evaluate_run(cfg: DictConfig, checkpoint: Path, run: Path, variant: str, see
         ]
         eval_cfg = compose_app("evaluate", overrides)
         check_evaluate_config(eval_cfg)
-        module, features, graph = load_checkpoint(eval_cfg)
-        module.to(torch.device(eval_cfg.device))
-        datamodule = make_datamodule(eval_cfg, features=features, graph=graph)
-        results = evaluate_negatives(eval_cfg, datamodule, module, list(evaluation.negatives))
+        loaded = load_describer(
+            eval_cfg.checkpoint,
+            device=eval_cfg.device,
+            bf16=eval_cfg.bf16,
+            features=eval_cfg.get("features"),
+            graph=eval_cfg.get("graph"),
+        )
+        datamodule = make_datamodule(eval_cfg, features=loaded.features, graph=loaded.graph)
+        modes = list(evaluation.negatives)
+        results = evaluate_negatives(eval_cfg, datamodule, loaded.module, modes, describer=loaded.describer)
         meta = {"evaluation": name, "variant": variant, "seed": seed, "checkpoint": str(checkpoint)}
         for mode, found in results.items():
             write_evaluation(eval_cfg, found, folders[mode], mode, meta=meta, plot=False)  # report plots them

@@ -13,7 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..config import resolved
 from ..eval.plots import plot_pr_curves, write_results
-from ..inference import local_matching
+from ..inference import Describer, local_matching
 from ..lightning.datamodule import VideoObjectDataModule
 
 log = logging.getLogger(__name__)
@@ -25,15 +25,17 @@ def evaluate_negatives(
     module: L.LightningModule,
     negatives: Sequence[str],
     split: str = "test",
+    describer: Describer | None = None,
 ) -> dict[str, dict]:
     """Every method of a trained module on a split, per evaluation sequence length (``cfg.eval.seq_len``), scored
-    with each of ``negatives`` (docs/METHOD.md 3): one pass of the describer serves them all.
+    with each of ``negatives`` (docs/METHOD.md 3): one pass of the describer serves them all. ``describer``:
+    `load_describer`'s (None: the module's own, `Describer.for_inference`).
 
     Returns:
         Negatives -> method name (``<name>[s_l=<length>|half]`` when ``cfg.eval.seq_len`` is a list) -> summary.
     """
     module.eval()
-    describer = module.describer.for_inference()
+    describer = describer if describer is not None else module.describer.for_inference()
     device = next(module.parameters()).device
     seq_lens = cfg.eval.seq_len if OmegaConf.is_list(cfg.eval.seq_len) else [cfg.eval.seq_len]
     results: dict[str, dict[str, dict]] = {mode: {} for mode in negatives}
@@ -54,11 +56,15 @@ def evaluate_negatives(
 
 
 def evaluate(
-    cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, split: str = "test"
+    cfg: DictConfig,
+    datamodule: VideoObjectDataModule,
+    module: L.LightningModule,
+    split: str = "test",
+    describer: Describer | None = None,
 ) -> dict:
     """Every method of a trained module on a split, per evaluation sequence length, with ``cfg.eval.negatives``
     (`evaluate_negatives`)."""
-    return evaluate_negatives(cfg, datamodule, module, [cfg.eval.negatives], split)[cfg.eval.negatives]
+    return evaluate_negatives(cfg, datamodule, module, [cfg.eval.negatives], split, describer)[cfg.eval.negatives]
 
 
 def write_evaluation(
@@ -89,11 +95,16 @@ def write_evaluation(
 
 
 def evaluate_and_write(
-    cfg: DictConfig, datamodule: VideoObjectDataModule, module: L.LightningModule, run_dir: Path, split: str = "test"
+    cfg: DictConfig,
+    datamodule: VideoObjectDataModule,
+    module: L.LightningModule,
+    run_dir: Path,
+    split: str = "test",
+    describer: Describer | None = None,
 ) -> dict:
-    """Evaluate and write ``results.json`` and ``pr_curve.png`` into the run directory (process 0 only: under DDP
-    every process evaluates, and gets the same numbers)."""
-    results = evaluate(cfg, datamodule, module, split)
+    """Evaluate (`evaluate`) and write ``results.json`` and ``pr_curve.png`` into the run directory (process 0 only:
+    under DDP every process evaluates, and gets the same numbers)."""
+    results = evaluate(cfg, datamodule, module, split, describer)
     if rank_zero_only.rank == 0:
         write_evaluation(cfg, results, run_dir, cfg.eval.negatives, split)
     return results

@@ -1,5 +1,10 @@
-"""The trained model of the tracking commands, built in one place: ``track``, ``memory`` and ``track_eval`` call
-`load_model` (or `make_tracker`), so a setting such as ``bf16`` or ``device`` reaches the describer in all three.
+"""The model of the tracking commands, built in one place: ``track``, ``memory`` and ``track_eval`` call
+`load_model` (or `tracker_maker`), which builds a checkpoint's describer with `airobject_pyg.pipeline.load_describer`
+(as ``evaluate`` does), so a setting such as ``bf16`` or ``device`` reaches the describer in all four.
+
+A checkpoint brings its keypoint backend, crop embedder and graph builder (its features and graph configs); the
+untrained methods (``floor``, ``crop``, ``crop_masked``) run without one on the ``features`` config given
+(`untrained_model`), and ``method=iou`` needs neither.
 """
 
 from __future__ import annotations
@@ -8,24 +13,29 @@ import functools
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from airobject_pyg.features.base import KeypointBackend
+from airobject_pyg.features.crops import CROP_KEYS, CropEmbedder
 from airobject_pyg.graphs import ObjectGraphBuilder
-from airobject_pyg.pipeline import load_checkpoint
+from airobject_pyg.inference import MODEL_METHODS
+from airobject_pyg.pipeline import load_describer, make_features
 from airobject_pyg.tracking.streaming import StreamingDescriber
-from airobject_pyg.tracking.tracker import Tracker
+from airobject_pyg.tracking.tracker import Association, Tracker
 
 
 @dataclass
 class TrackingModel:
-    """A checkpoint ready to track with: its describer and the backend and graph builder it was trained with."""
+    """What a tracker describes objects with: the describer, and the backend, crop embedder (or None) and graph
+    builder its observations are made with."""
 
     describer: StreamingDescriber
     backend: KeypointBackend
     builder: ObjectGraphBuilder
+    crops: CropEmbedder | None = None
 
 
 def load_model(
@@ -34,59 +44,100 @@ def load_model(
     window: int = 16,
     device: str = "cpu",
     bf16: bool = False,
+    features: Any = None,
 ) -> TrackingModel:
-    """Read a checkpoint (stage 2, or stage 1 for the single-frame methods) for tracking.
-
-    The frame model is its fast inference copy (`AirCode.for_inference` where it has one); the networks are moved
-    to ``device``.
+    """A checkpoint (stage 2, or stage 1 for the single-frame methods) for tracking: its describer for ``method``
+    (`airobject_pyg.pipeline.load_describer`: the fast inference copy of the frame model, on ``device``, under bf16
+    autocast where ``bf16``), with the backend, crop embedder and graph builder of its features and graph configs.
 
     Args:
         checkpoint: The checkpoint file.
-        method: The describer's method (`airobject_pyg.tracking.streaming.METHODS`).
-        window: Frames kept per object by temporal encoders that cannot stream exactly.
+        method: The describer's method (`airobject_pyg.inference.DESCRIPTOR_METHODS`).
+        window: Frames kept per object by temporal encoders that cannot stream.
         device: Where the networks run.
         bf16: Run the frame model under bf16 autocast (`StreamingDescriber`).
-
-    Returns:
-        The describer, keypoint backend and graph builder.
+        features: A features config to use instead of the checkpoint's (checked to be of its width).
     """
-    module, features, graph = load_checkpoint(OmegaConf.create({"checkpoint": str(checkpoint)}))
-    module.eval().to(device)
-    fast = getattr(module.frame_model, "for_inference", None)
-    describer = StreamingDescriber(
-        fast() if fast is not None else module.frame_model,
-        getattr(module, "temporal", None),
-        method,
-        window,
-        device,
-        bf16,
-    )
-    return TrackingModel(describer, instantiate(features["backend"]), instantiate(graph))
+    loaded = load_describer(checkpoint, method, device=device, bf16=bf16, window=window, features=features)
+    backend, crops = make_features(loaded.features)
+    return TrackingModel(loaded.describer, backend, instantiate(loaded.graph), crops)
 
 
-def tracker_maker(cfg: DictConfig) -> Callable[[], Tracker]:
-    """Fresh trackers (one per video) of a config's ``checkpoint``, ``method``, ``threshold``, ``iou_weight``,
-    ``window``, ``min_keypoints``, ``device`` and ``bf16`` (``conf/tracker/default.yaml``); the checkpoint is read
-    once, here (``method=iou`` reads none).
+def check_crops(method: str, crops: CropEmbedder | None, features: str) -> None:
+    """A crop method's embeddings come with the features (``crop_masked`` only with ``crops.masked=true``).
 
     Raises:
-        ValueError: A method other than ``iou`` without a checkpoint.
+        ValueError: They do not (the message names the features and how to get them).
+    """
+    if method in CROP_KEYS and (crops is None or method not in crops.keys):
+        how = (
+            "features=semantic_masked (crops.masked=true)"
+            if crops is not None
+            else "features with crops (features=semantic)"
+        )
+        raise ValueError(f"method={method} needs {method} embeddings, which {features} do not give: {how}")
+
+
+def untrained_model(features: Any, graph: Any = None, method: str = "floor", device: str = "cpu") -> TrackingModel:
+    """The untrained methods' model: no frame model, the features config's backend and crop embedder, the graph
+    config's builder (default: Delaunay, normalised, the training default).
+
+    Raises:
+        ValueError: No features config, or a crop method whose features have no crop embedder.
+    """
+    if not features:
+        raise ValueError(f"method={method} without a checkpoint needs features=<a conf/features choice>")
+    backend, crops = make_features(features)
+    check_crops(method, crops, f"features={features.get('name')}")
+    builder = instantiate(graph) if graph else ObjectGraphBuilder()
+    return TrackingModel(StreamingDescriber(None, None, method, device=device), backend, builder, crops)
+
+
+def tracking_model(cfg: DictConfig) -> TrackingModel | None:
+    """The model of a tracker config (``conf/tracker/default.yaml``): the checkpoint's, the untrained one, or None
+    for ``method=iou``.
+
+    Raises:
+        ValueError: A method that needs a checkpoint without one, or a crop method without crop embeddings.
     """
     if cfg.method == "iou":
-        return functools.partial(Tracker, None, None, None, method="iou", threshold=cfg.threshold)
-    if not cfg.checkpoint:
+        return None
+    features = cfg.get("features")
+    if cfg.checkpoint:
+        model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16, features)
+        check_crops(cfg.method, model.crops, f"checkpoint={cfg.checkpoint}'s features")
+        return model
+    if cfg.method in MODEL_METHODS:
         raise ValueError(f"method={cfg.method} needs checkpoint=<a trained checkpoint>")
-    model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16)
+    return untrained_model(features, cfg.get("graph"), cfg.method, cfg.device)
+
+
+def trackers(
+    model: TrackingModel | None, method: str, association: Association, min_keypoints: int = 3
+) -> Callable[[], Tracker]:
+    """Fresh trackers (one per video) of a model (None for ``method="iou"``), a method and association settings."""
+    if model is None:
+        return functools.partial(Tracker, None, None, None, method="iou", association=association)
     return functools.partial(
         Tracker,
         model.describer,
         model.backend,
         model.builder,
-        method=cfg.method,
-        threshold=cfg.threshold,
-        iou_weight=cfg.iou_weight,
-        min_keypoints=cfg.min_keypoints,
+        method=method,
+        association=association,
+        min_keypoints=min_keypoints,
+        crops=model.crops,
     )
+
+
+def tracker_maker(cfg: DictConfig) -> Callable[[], Tracker]:
+    """Fresh trackers (`trackers`) of a config's ``checkpoint`` (or ``features``), ``method``, ``association``,
+    ``window``, ``min_keypoints``, ``device`` and ``bf16``; the checkpoint is read once, here.
+
+    Raises:
+        ValueError: As `tracking_model`.
+    """
+    return trackers(tracking_model(cfg), cfg.method, instantiate(cfg.association), cfg.min_keypoints)
 
 
 def make_tracker(cfg: DictConfig) -> Tracker:
