@@ -5,11 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
+import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 from airobject_pyg import train
 from airobject_pyg.config import CONFIG_DIR as CONF_DIR  # and the resolvers the configs use
+from airobject_pyg.nn.temporal import FrameStats
+from airobject_pyg.tracking import FrameObservation
 
 SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -63,3 +67,26 @@ def checkpoint(tmp_path_factory, tiny_home) -> Path:
     overrides = ["experiment=ablation_tcn", "data=synthetic_tiny", *SMALL_MODEL, "stage1.max_epochs=1"]
     train.main(compose_config("train", [*overrides, "stage2.max_epochs=1"], run, tiny_home))
     return run / "checkpoints" / "stage2" / "last.ckpt"
+
+
+class UnitDescriber:
+    """A stand-in describer for tracker tests: an object's descriptor is its last observed vector."""
+
+    window = 1
+    method = "single_frame"
+
+    def usable(self, obs):
+        return obs is not None and obs.descriptor is not None
+
+    def add(self, state, obs):
+        state.last_descriptor = obs.descriptor
+        state.frames += 1
+
+    def describe(self, states):
+        return torch.stack([s.last_descriptor for s in states])
+
+
+def unit_observation(vector) -> FrameObservation:
+    """A tracker observation whose only content is one unit descriptor (for `UnitDescriber`)."""
+    descriptor = F.normalize(torch.tensor(vector).float(), dim=0)
+    return FrameObservation(None, FrameStats(None, torch.ones(1, dtype=torch.long), descriptor[None]))

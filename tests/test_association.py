@@ -8,38 +8,15 @@ import itertools
 
 import numpy as np
 import pytest
-import torch
-import torch.nn.functional as F
+from conftest import UnitDescriber
+from conftest import unit_observation as obs
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from airobject_pyg.nn.temporal import FrameStats
-from airobject_pyg.tracking import Association, BoxKalman, BoxMask, FrameObservation, Tracker, TrackStatus
+from airobject_pyg.tracking import Association, BoxKalman, BoxMask, Tracker, TrackStatus
 from airobject_pyg.tracking.association import gated_assignment
 from airobject_pyg.tracking.kalman import box_to_measurement, state_to_box
 from airobject_pyg.tracking.regions import box_iou, mask_iou
-
-
-class UnitDescriber:
-    """A stand-in describer: an object's descriptor is its last observed vector."""
-
-    window = 1
-    method = "single_frame"
-
-    def usable(self, obs):
-        return obs is not None and obs.descriptor is not None
-
-    def add(self, state, obs):
-        state.last_descriptor = obs.descriptor
-        state.frames += 1
-
-    def describe(self, states):
-        return torch.stack([s.last_descriptor for s in states])
-
-
-def obs(vector) -> FrameObservation:
-    descriptor = F.normalize(torch.tensor(vector).float(), dim=0)
-    return FrameObservation(None, FrameStats(None, torch.ones(1, dtype=torch.long), descriptor[None]))
 
 
 def box_mask(x0: int, y0: int = 2, size: int = 6, shape=(20, 60)) -> np.ndarray:

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from conftest import compose_config, shared_data
+from conftest import UnitDescriber, compose_config, shared_data
+from conftest import unit_observation as obs
 from PIL import Image
 from test_encoder import delaunay_graph, randomise
 from test_reliability_data import davis_layout
@@ -34,14 +35,13 @@ from airobject_pyg.nn.temporal import (
     AttentionTCN,
     ConcatSLPSeqNet,
     FrameSeqNet,
-    FrameStats,
     MeanDescriptor,
     MeanOfFrames,
     TemporalGAT,
     UniqueFeaturesTCN,
 )
 from airobject_pyg.sequence import collate, make_sequence
-from airobject_pyg.tracking import Association, FrameObservation, ObjectState, StreamingDescriber, Tracker, mask_iou
+from airobject_pyg.tracking import Association, ObjectState, StreamingDescriber, Tracker, mask_iou
 from airobject_pyg.tracking.evaluation import (
     GroundTruthFrame,
     ObservationCache,
@@ -133,28 +133,6 @@ def test_streaming_descriptor_equals_the_batch_encoder_after_every_frame(name):
         streamed = describer.describe([state])[0]
         expected = batch_descriptor(method, frame_model, encoder, graphs if streams else graphs[-window:])
         torch.testing.assert_close(streamed, expected, atol=1e-5, rtol=1e-4)
-
-
-class UnitDescriber:
-    """A stand-in describer: an object's descriptor is its last observed vector."""
-
-    window = 1
-    method = "single_frame"
-
-    def usable(self, obs):
-        return obs is not None and obs.descriptor is not None
-
-    def add(self, state, obs):
-        state.last_descriptor = obs.descriptor
-        state.frames += 1
-
-    def describe(self, states):
-        return torch.stack([s.last_descriptor for s in states])
-
-
-def obs(vector) -> FrameObservation:
-    descriptor = F.normalize(torch.tensor(vector).float(), dim=0)
-    return FrameObservation(None, FrameStats(None, torch.ones(1, dtype=torch.long), descriptor[None]))
 
 
 def box_mask(x0: int, y0: int = 2, size: int = 6, shape=(20, 40)) -> np.ndarray:

@@ -99,6 +99,13 @@ def _files(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
     return {p.stem: p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes and not is_hidden(p)}
 
 
+def _positive_every(kind: str, root: str | os.PathLike, every: object) -> int:
+    """``every`` (keep every ``every``-th frame) checked: a positive int, else `DatasetError`."""
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise DatasetError(f"{kind} dataset {root}: every must be a positive int, got {every!r}")
+    return every
+
+
 def _warn_gaps(name: str, stems: list[str], annotations: dict[str, Path]) -> None:
     """Log frames without an annotation PNG between annotated ones, in a video annotated on most frames.
 
@@ -157,9 +164,7 @@ class DavisDataset:
         annotation_dir: str = "Annotations",
         every: int = 1,
     ) -> None:
-        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-            raise DatasetError(f"{self.kind} dataset {root}: every must be a positive int, got {every!r}")
-        self.every = every
+        self.every = _positive_every(self.kind, root, every)
         self.root = Path(root)
         self.image_dir = self.root / image_dir
         self.annotation_dir = self.root / annotation_dir

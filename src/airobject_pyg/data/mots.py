@@ -26,7 +26,14 @@ import numpy as np
 import pycocotools.mask as mask_util
 from PIL import Image
 
-from airobject_pyg.data.davis import IMAGE_SUFFIXES, DavisDataset, _files, _frame_order, _image_size
+from airobject_pyg.data.davis import (
+    IMAGE_SUFFIXES,
+    DavisDataset,
+    _files,
+    _frame_order,
+    _image_size,
+    _positive_every,
+)
 from airobject_pyg.data.splits import Selection, select
 from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
 from airobject_pyg.data.ytvis import compressed_runs
@@ -216,9 +223,7 @@ class MotsTextDataset:
         annotation_dir: str = "instances_txt",
         every: int = 1,
     ) -> None:
-        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-            raise DatasetError(f"{self.kind} dataset {root}: every must be a positive int, got {every!r}")
-        self.every = every
+        self.every = _positive_every(self.kind, root, every)
         self.root = Path(root)
         self.image_dir, self.annotation_dir = self.root / image_dir, self.root / annotation_dir
         for folder in (self.image_dir, self.annotation_dir):
