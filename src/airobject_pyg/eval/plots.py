@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -18,6 +18,34 @@ from matplotlib.figure import Figure
 from airobject_pyg.eval.results import ResultsError, atomic_write, check_summary, methods, read_results, write_results
 
 __all__ = ["plot_pr_curves", "plot_pr_panels", "plot_seq_len_panels", "read_results", "write_results"]
+
+
+def _panel_axes(panels: Mapping[str, Mapping], columns: int, width: float, dpi: int) -> tuple[Figure, Iterator]:
+    """A figure with one axes per panel on a grid of ``columns``, and (title, content, axes) for each panel in turn
+    (the axes titled, gridded; a panel with nothing to plot raises `ResultsError`)."""
+    if not panels:
+        raise ResultsError("nothing to plot: no panels")
+    ncols = min(columns, len(panels))
+    nrows = math.ceil(len(panels) / ncols)
+    figure = Figure(figsize=(width * ncols, 4.5 * nrows), dpi=dpi)
+    FigureCanvasAgg(figure)
+
+    def each() -> Iterator:
+        for index, (title, content) in enumerate(panels.items()):
+            if not content:
+                raise ResultsError(f"nothing to plot in panel {title!r}: no methods")
+            axes = figure.add_subplot(nrows, ncols, index + 1)
+            if title:
+                axes.set_title(title)
+            axes.grid(True, alpha=0.3)
+            yield title, content, axes
+
+    return figure, each()
+
+
+def _save(figure: Figure, path: str | os.PathLike) -> Path:
+    figure.tight_layout()
+    return atomic_write(path, lambda handle: figure.savefig(handle, format="png"))
 
 
 def plot_pr_panels(
@@ -36,18 +64,8 @@ def plot_pr_panels(
     Returns:
         The path written.
     """
-    if not panels:
-        raise ResultsError("nothing to plot: no panels")
-    count = len(panels)
-    ncols = min(columns, count)
-    nrows = math.ceil(count / ncols)
-    figure = Figure(figsize=(5.0 * ncols, 4.5 * nrows), dpi=dpi)
-    FigureCanvasAgg(figure)
-    for index, (title, results) in enumerate(panels.items()):
-        entries = methods(results)
-        if not entries:
-            raise ResultsError(f"nothing to plot in panel {title!r}: no methods")
-        axes = figure.add_subplot(nrows, ncols, index + 1)
+    figure, each = _panel_axes({title: methods(results) for title, results in panels.items()}, columns, 5.0, dpi)
+    for _, entries, axes in each:
         for name, summary in entries.items():
             check_summary(summary, f"results[{name!r}]")
             curve = summary["curve"]
@@ -62,12 +80,8 @@ def plot_pr_panels(
         axes.set_ylim(0.0, 1.02)
         axes.set_xlabel("Recall")
         axes.set_ylabel("Precision")
-        if title:
-            axes.set_title(title)
-        axes.grid(True, alpha=0.3)
         axes.legend(loc="lower left", fontsize="small")
-    figure.tight_layout()
-    return atomic_write(path, lambda handle: figure.savefig(handle, format="png"))
+    return _save(figure, path)
 
 
 def plot_pr_curves(results: Mapping[str, Mapping], path: str | os.PathLike, title: str = "") -> Path:
@@ -100,16 +114,8 @@ def plot_seq_len_panels(
     Returns:
         The path written.
     """
-    if not panels:
-        raise ResultsError("nothing to plot: no panels")
-    ncols = min(columns, len(panels))
-    nrows = math.ceil(len(panels) / ncols)
-    figure = Figure(figsize=(6.0 * ncols, 4.5 * nrows), dpi=dpi)
-    FigureCanvasAgg(figure)
-    for index, (title, series) in enumerate(panels.items()):
-        if not series:
-            raise ResultsError(f"nothing to plot in panel {title!r}: no methods")
-        axes = figure.add_subplot(nrows, ncols, index + 1)
+    figure, each = _panel_axes(panels, columns, 6.0, dpi)
+    for _, series, axes in each:
         labels = list(dict.fromkeys(str(n) for line in series.values() for n in line["lengths"]))
         for name, line in series.items():
             x = [labels.index(str(n)) for n in line["lengths"]]
@@ -123,9 +129,5 @@ def plot_seq_len_panels(
         axes.set_xticklabels(labels)
         axes.set_xlabel("Sequence length s_l (frames per descriptor)")
         axes.set_ylabel("PR-AUC (%)")
-        if title:
-            axes.set_title(title)
-        axes.grid(True, alpha=0.3)
         axes.legend(loc="lower right", fontsize="x-small")
-    figure.tight_layout()
-    return atomic_write(path, lambda handle: figure.savefig(handle, format="png"))
+    return _save(figure, path)
