@@ -23,9 +23,9 @@ SMALL = {
     "baseline_netvlad": NETVLAD_SMALL,
     "baseline_seqnet": [*NETVLAD_SMALL, "model.temporal.out_dim=64"],
     "pretrain": PRETRAIN_SMALL,
-    "airobject_real": [*SMALL_SEMANTIC, "pretrain.data.splits.train.limit=4"],
+    "airobject_real": SMALL_SEMANTIC,
 }
-NEEDS_SHARED_DATA = {"pretrain", "airobject_real"}  # their pre-training images are COCO's and DAVIS's
+NEEDS_SHARED_DATA = {"pretrain"}  # its pre-training images are COCO's and DAVIS's
 
 
 def tiny(experiment: str) -> list[str]:
@@ -56,13 +56,11 @@ def test_experiment_fast_dev_run(experiment, tmp_path, tiny_home):
 
 
 def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_home):
-    # The baselines of the real recipe's table: stages 0-2 as for AirObject (pre-training, cross-video negatives,
-    # SeqNet from cached NetVLAD frame descriptors), only the networks differ.
-    shared_data()
+    # The baselines of the real recipe's table: stages 1-2 as for AirObject (cross-video negatives, SeqNet from
+    # cached NetVLAD frame descriptors), only the networks differ.
     overrides = [
         "experiment=airobject_real",
         "data=synthetic_tiny",
-        "pretrain.data.splits.train.limit=4",
         "model=seqnet",
         *SMALL_SEMANTIC[:6],
         *SMALL["baseline_seqnet"],
@@ -74,14 +72,20 @@ def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_h
     assert {"netvlad", "seqnet", "baseline_mean_descriptor"} <= set(results)
 
 
-def test_the_real_recipe_validates_on_the_test_videos_objects_their_flow_tracks_and_pedestrians(tmp_path, tiny_home):
+def test_the_real_recipe_validates_on_the_test_videos_objects_unseen_coco_views_and_pedestrians(tmp_path, tiny_home):
     cfg = compose_config("train", ["experiment=airobject_real"], tmp_path, tiny_home)
     splits = resolved(cfg.data.splits)
-    labelled, flow, pedestrians = splits["val"]["parts"]
+    labelled, views, pedestrians = splits["val"]["parts"]
     assert labelled == splits["test"] and labelled["videos"].endswith("davis2016_val.txt")
-    assert flow["_target_"].endswith("FlowTracks") and flow["videos"] == splits["test"]
     assert pedestrians["_target_"].endswith("MotsDataset") and pedestrians["root"].endswith("mots_0005")
+    # The views of one half of the COCO images train, of the other half validate; the rest of their settings agree.
+    trained = next(p for p in splits["train"]["parts"] if p["_target_"].endswith("HomographyViews"))
+    assert views["_target_"].endswith("HomographyViews") and views["views"] >= 4  # 2 frames per half
+    assert (trained["sources"][0]["part"], views["sources"][0]["part"]) == ([0, 2], [1, 2])
+    strip = lambda v: {**v, "sources": [{k: x for k, x in s.items() if k != "part"} for s in v["sources"]]}  # noqa: E731
+    assert strip(trained) == strip(views)
     assert cfg.data.roles.test == "val"  # the labelled objects choose epochs: reported as validation numbers
+    assert not cfg.get("pretrain")  # no stage 0 (it never beat its start on this backend)
     assert cfg.model.temporal.normalize_frames and cfg.stage2.init_from_frame_head and cfg.stage2.start_as_candidate
     assert cfg.features.name == "semantic" and cfg.features.crops and cfg.model.encoder.floor_residual
     assert cfg.model.frame_model.head.init == "identity" and cfg.stage1.start_as_candidate
@@ -288,11 +292,11 @@ def test_a_tiny_real_data_run_learns(tmp_path, tiny_home):
 def test_pretraining_settings_without_data_are_a_clear_error(tmp_path, tiny_home):
     from airobject_pyg.pipeline import fit_stage0
 
-    cfg = compose_config("train", ["experiment=airobject_real", "pretrain=none"], tmp_path, tiny_home)
+    cfg = compose_config("train", ["experiment=airobject_real", "+pretrain.max_epochs=2"], tmp_path, tiny_home)
     with pytest.raises(ValueError, match="pretrain has settings .* but no data"):
         fit_stage0(cfg, tmp_path)
     skipped = compose_config(
-        "train", ["experiment=airobject_real", "pretrain=none", "stage1.checkpoint=x.ckpt"], tmp_path, tiny_home
+        "train", ["experiment=airobject_real", "+pretrain.max_epochs=2", "stage1.checkpoint=x.ckpt"], tmp_path, tiny_home
     )
     assert fit_stage0(skipped, tmp_path) is None
 

@@ -188,6 +188,20 @@ def test_coco_images_reader_and_its_errors(tmp_path):
         CocoImages(tmp_path / "missing.json", root / "images")
 
 
+def test_coco_images_parts_split_the_images_disjointly_and_key_the_cache():
+    root = shared_data() / "coco_mini"
+    args = (root / "annotations" / "instances.json", root / "images")
+    whole = [i.name for i in CocoImages(*args).images_list()]
+    train, val = (CocoImages(*args, part=(p, 2)) for p in (0, 1))
+    names = [i.name for i in train.images_list()], [i.name for i in val.images_list()]
+    assert names == (whole[0::2], whole[1::2]) and not set(names[0]) & set(names[1])
+    assert sorted(names[0] + names[1]) == sorted(whole)
+    assert "part" not in CocoImages(*args).identity() and train.identity() != val.identity()
+    for bad in ((2, 2), (-1, 2), (0, 0)):
+        with pytest.raises(ValueError, match="part must be"):
+            CocoImages(*args, part=bad)
+
+
 def test_homography_views_dataset_is_cached_deterministic_and_read_back(tmp_path):
     folder = tmp_path / "frames"
     folder.mkdir()

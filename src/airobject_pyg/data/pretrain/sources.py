@@ -56,17 +56,29 @@ class CocoImages:
         annotations: The COCO instances JSON.
         images: The folder of its images.
         min_area: Smallest instance kept, in pixels (small objects have too few keypoints for a graph).
+        part: ``(index, count)``: keep every ``count``-th kept image from the ``index``-th on (in image-id order), so
+            that ``(0, 2)`` and ``(1, 2)`` split one file into disjoint training and validation images; None: all.
 
     Raises:
         DatasetError: The JSON is missing or not a COCO instances file (the message names the file).
+        ValueError: ``part`` is not ``0 <= index < count``.
     """
 
-    def __init__(self, annotations: str | os.PathLike, images: str | os.PathLike, min_area: int = 1024) -> None:
+    def __init__(
+        self,
+        annotations: str | os.PathLike,
+        images: str | os.PathLike,
+        min_area: int = 1024,
+        part: tuple[int, int] | list[int] | None = None,
+    ) -> None:
         from pycocotools.coco import COCO
 
         self.annotations = Path(annotations)
         self.images = Path(images)
         self.min_area = int(min_area)
+        self.part = None if part is None else (int(part[0]), int(part[1]))
+        if self.part is not None and not (len(part) == 2 and 0 <= self.part[0] < self.part[1]):
+            raise ValueError(f"part must be (index, count) with 0 <= index < count, got {list(part)}")
         if not self.annotations.is_file():
             raise DatasetError(f"COCO annotations {self.annotations}: no such file")
         if not self.images.is_dir():
@@ -81,7 +93,10 @@ class CocoImages:
         self.root = self.images
 
     def identity(self) -> dict:
-        return {"kind": "coco", "annotations": str(self.annotations.resolve()), "min_area": self.min_area}
+        identity = {"kind": "coco", "annotations": str(self.annotations.resolve()), "min_area": self.min_area}
+        if self.part is not None:  # absent when unset, so that caches made before the option keep their key
+            identity["part"] = list(self.part)
+        return identity
 
     def _kept(self, image_id: int) -> list[dict]:
         anns = self._coco.loadAnns(self._coco.getAnnIds(imgIds=[image_id], iscrowd=False))
@@ -95,6 +110,9 @@ class CocoImages:
                 continue
             info = self._coco.loadImgs([image_id])[0]
             out.append(SourceImage(safe_name(f"coco_{Path(info['file_name']).stem}"), self._loader(info, anns)))
+        if self.part is not None:
+            index, count = self.part
+            out = out[index::count]
         return out
 
     def _loader(self, info: dict, anns: list[dict]) -> Callable[[], tuple[np.ndarray, Masks]]:
