@@ -12,6 +12,7 @@ from hydra.utils import instantiate
 from lightning.pytorch.utilities import rank_zero_only
 
 from airobject_pyg import evaluate, train
+from airobject_pyg.checks import ConfigError
 from airobject_pyg.lightning.modules import FrameModule, SequenceModule
 from airobject_pyg.pipeline import evaluate as evaluate_module
 from airobject_pyg.pipeline import evaluate_and_write, make_datamodule, resolved
@@ -264,6 +265,14 @@ def test_evaluate_a_checkpoint_on_real_davis(tmp_path, tiny_home):
     wrong = compose_config("evaluate", [*overrides, "features=orb_teblid"], tmp_path / "eval2", tiny_home)
     with pytest.raises(ValueError, match="dim 128"):
         evaluate.main(wrong)
+
+    # Another split of a data config (a recipe's validation set), labelled by its role; an unknown one is refused.
+    on_val = [f"checkpoint={ckpt}", "data=synthetic_tiny", "split=val"]
+    val_results = evaluate.main(compose_config("evaluate", on_val, tmp_path / "val", tiny_home))
+    assert json.loads((tmp_path / "val" / "results.json").read_text())["_meta"]["split"] == "val"
+    assert 0.0 <= val_results["airobject"]["pr_auc"] <= 1.0
+    with pytest.raises(ConfigError, match="split='nope' is not a split of data=synthetic_tiny"):
+        evaluate.main(compose_config("evaluate", [*on_val, "split=nope"], tmp_path / "nope", tiny_home))
 
 
 def test_a_tiny_real_data_run_learns(tmp_path, tiny_home):

@@ -195,9 +195,12 @@ def check_evaluate_config(cfg: DictConfig) -> None:
     read, once, by `airobject_pyg.pipeline.load_checkpoint` through `read_checkpoint`, also before any data.)
 
     Raises:
-        ConfigError: As `check_train_config`.
+        ConfigError: As `check_train_config`; or ``split`` is not one of the data's splits.
     """
     _check_eval(cfg)
+    split, splits = cfg.get("split", "test"), sorted(cfg.data.get("splits") or {})
+    if split not in splits:
+        raise ConfigError(f"split={split!r} is not a split of data={cfg.data.name} (it has {splits})")
 
 
 # --- the ablation sweep ------------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ def main(cfg: DictConfig) -> dict:
     )
     datamodule = make_datamodule(cfg, features=loaded.features, graph=loaded.graph)
     run_dir = Path(cfg.paths.output_dir)
-    return evaluate_and_write(cfg, datamodule, loaded.module, run_dir, describer=loaded.describer)
+    return evaluate_and_write(cfg, datamodule, loaded.module, run_dir, split=cfg.split, describer=loaded.describer)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 # python -m airobject_pyg.evaluate checkpoint=<ckpt> data=davis data.root=<dir> [eval.negatives=cross_video]
 #   [eval.seq_len=[1,2,4,8,16,null]]
-# Evaluates a trained model (a stage-1 or stage-2 checkpoint) on the test split of any dataset the readers know,
+# Evaluates a trained model (a stage-1 or stage-2 checkpoint) on the test split (or `split`) of any dataset the readers know,
 # and writes results.json + pr_curve.png into the run directory.
 # Keypoint backend and graph builder: none given = the ones the checkpoint was trained with (recommended).
 # Giving one (features=sift, graph=delaunay) uses it, after checking it matches the checkpoint's descriptor width.
@@ -14,6 +14,9 @@ defaults:
   - eval: default
 
 checkpoint: ???
+# The split of `data.splits` to evaluate: test, or val for a recipe's validation set (experiment=airobject_real's
+# `data=real_mix split=val`); results.json labels it by its role (`data.roles`).
+split: test
 seed: 0
 print_config: false
 # bf16 autocast for the encoders (CPU with AMX, or GPU).
