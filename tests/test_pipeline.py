@@ -83,8 +83,11 @@ def test_the_real_recipe_validates_on_the_test_videos_objects_unseen_coco_views_
     trained = next(p for p in splits["train"]["parts"] if p["_target_"].endswith("HomographyViews"))
     assert views["_target_"].endswith("HomographyViews") and views["views"] >= 4  # 2 frames per half
     assert (trained["sources"][0]["part"], views["sources"][0]["part"]) == ([0, 2], [1, 2])
-    strip = lambda v: {**v, "sources": [{k: x for k, x in s.items() if k != "part"} for s in v["sources"]]}  # noqa: E731
-    assert strip(trained) == strip(views)
+    strip = lambda v: {  # noqa: E731
+        **{k: x for k, x in v.items() if k != "limit"},
+        "sources": [{k: x for k, x in s.items() if k != "part"} for s in v["sources"]],
+    }
+    assert strip(trained) == strip(views) and views["limit"] == 100 and trained.get("limit") is None
     assert cfg.data.roles.test == "val"  # the labelled objects choose epochs: reported as validation numbers
     assert not cfg.get("pretrain")  # no stage 0 (it never beat its start on this backend)
     assert cfg.model.temporal.normalize_frames and cfg.stage2.init_from_frame_head and cfg.stage2.start_as_candidate

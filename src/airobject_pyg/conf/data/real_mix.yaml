@@ -28,8 +28,8 @@ splits:
         root: ${paths.data_dir}/synthetic
         split: train
         params: null
-  # The epochs are chosen on the 10 validation videos' objects, on random views of the coco_mini images that
-  # training does not see (about 700 instances of 80 kinds, several per image) and on the 103 pedestrians of the
+  # The epochs are chosen on the 10 validation videos' objects, on random views of coco_mini images that
+  # training does not see (about 340 instances of 80 kinds, several per image) and on the 103 pedestrians of the
   # MOTS street video (every 4th frame). 10 single objects are too few to tell epochs apart (any ImageNet
   # descriptor scores 100 on them); the pedestrians alone are one kind of object in one street, and epochs chosen on
   # them and on flow-tracked grid cells (the recipe before) lost on the dogs and schoolgirls of DAVIS-2017.
@@ -47,7 +47,7 @@ splits:
     root: ${data.root}
     videos: ${paths.splits_dir}/davis2016_val.txt
 # Random views of the coco_mini images (data/pretrain: homography, photometry, occlusion), 4 per image: the even
-# images for training, the odd ones for validation.
+# images for training, 100 of the odd ones for validation.
 coco_views:
   train: &coco_views
     _target_: airobject_pyg.data.pretrain.HomographyViews
@@ -64,11 +64,14 @@ coco_views:
     max_regions: 8
     min_region_pixels: 1024
     max_side: 640
+  # 100 of the other half's images (about 340 objects): a validation pass over all of them took longer than a
+  # training epoch on 2 CPU cores.
   val:
     <<: *coco_views
     sources:
       - <<: *coco_source
         part: [1, 2]
+    limit: 100
 # The role of each split in results.json: the test split's objects are part of the validation set that chooses the
 # epochs, so what is reported on them is a validation number.
 roles:

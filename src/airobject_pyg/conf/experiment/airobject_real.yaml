@@ -19,14 +19,16 @@ datamodule:
   # Several videos per batch: single-object videos get negatives, BatchNorm sees mixed statistics.
   videos_per_batch: 4
 stage1:
-  max_epochs: 3
+  # One epoch (684 batches with the COCO views) and its validation take about 14 min on 2 CPU cores: the run fits
+  # the 45-minute budget with one.
+  max_epochs: 1
   # Stage 1 keeps its start (the floor) when no epoch beats it on validation.
   start_as_candidate: true
   module:
     train_negatives: cross_video
 stage2:
-  # Cheap from the cached stage-1 features: train long.
-  max_epochs: 10
+  # From the cached stage-1 features (about a minute an epoch).
+  max_epochs: 6
   init_from_frame_head: true
   start_as_candidate: true
   module:
