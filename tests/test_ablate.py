@@ -243,7 +243,29 @@ def test_a_rerun_skips_what_is_done_and_redoes_what_is_missing(sweep, monkeypatc
     assert calls == ["airobject_slp"] and lost.read_bytes() == before
 
 
-def test_an_interrupted_training_run_starts_over(tmp_path, tiny_home, monkeypatch):
+@pytest.mark.parametrize("stages", [["stage1"], ["stage1", "stage2"], ["stage0"], ["stage0", "stage1"]])
+def test_an_interrupted_training_run_resumes_its_latest_stage(stages, tmp_path, tiny_home, monkeypatch):
+    cfg = sweep_config(tmp_path / "sweep", tiny_home)
+    run = tmp_path / "sweep" / "complete_graph" / "seed0"
+    for stage in stages:
+        (run / "checkpoints" / stage).mkdir(parents=True)
+        (run / "checkpoints" / stage / "last.ckpt").write_bytes(b"epoch")
+        (run / "checkpoints" / stage / "epoch000-pr_auc0.5000.ckpt").write_bytes(b"best")
+    (run / "logs" / stages[-1]).mkdir(parents=True)
+    (run / "logs" / stages[-1] / "metrics.csv").write_text("epoch\n0\n")
+    trained = []
+    monkeypatch.setattr(sweep_module, "train_and_evaluate", trained.append)
+    sweep_module.train_run(cfg, ["pretrain=coco_davis", "seed=0"], run)
+    key = dict(sweep_module.RESUME_KEYS)[stages[-1]]
+    assert OmegaConf.select(trained[0], key) == str(run / "checkpoints" / stages[-1] / "last.ckpt")
+    others = [k for s, k in sweep_module.RESUME_KEYS if s != stages[-1]]
+    assert all(not OmegaConf.select(trained[0], k) for k in others)
+    # Nothing of the interrupted run is removed: its checkpoints and the logs the resumed run appends to.
+    assert all((run / "checkpoints" / s / "epoch000-pr_auc0.5000.ckpt").is_file() for s in stages)
+    assert (run / "logs" / stages[-1] / "metrics.csv").read_text() == "epoch\n0\n"
+
+
+def test_an_interrupted_training_run_without_an_epoch_starts_over(tmp_path, tiny_home, monkeypatch):
     cfg = sweep_config(tmp_path / "sweep", tiny_home)
     run = tmp_path / "sweep" / "slp" / "seed0"
     (run / "checkpoints" / "stage2").mkdir(parents=True)

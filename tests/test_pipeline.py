@@ -307,9 +307,8 @@ def test_pretraining_settings_without_data_are_a_clear_error(tmp_path, tiny_home
     cfg = compose_config("train", ["experiment=airobject_real", "+pretrain.max_epochs=2"], tmp_path, tiny_home)
     with pytest.raises(ValueError, match="pretrain has settings .* but no data"):
         fit_stage0(cfg, tmp_path)
-    skipped = compose_config(
-        "train", ["experiment=airobject_real", "+pretrain.max_epochs=2", "stage1.checkpoint=x.ckpt"], tmp_path, tiny_home
-    )
+    given = ["experiment=airobject_real", "+pretrain.max_epochs=2", "stage1.checkpoint=x.ckpt"]
+    skipped = compose_config("train", given, tmp_path, tiny_home)
     assert fit_stage0(skipped, tmp_path) is None
 
 

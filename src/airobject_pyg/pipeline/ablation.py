@@ -9,7 +9,8 @@ weights (``pretrain.checkpoint``); an ``own`` variant (other networks) trains ev
 would (`evaluate_negatives`: one describer pass per sequence length for all negatives) into
 ``<sweep>/<variant>/seed<k>/eval/<evaluation>_<negatives>/results.json``, whose ``_meta`` names the variant, the
 seed and the checkpoint. A run whose evaluations are all written is skipped, a training run that has written its
-``results.json`` is not trained again, and an interrupted one starts over: the same command resumes a sweep.
+``results.json`` is not trained again, and an interrupted one resumes from its latest stage's ``last.ckpt``
+(`resume_overrides`; it starts over when it left none): the same command resumes a sweep.
 """
 
 from __future__ import annotations
@@ -33,6 +34,9 @@ from .evaluation import evaluate_negatives, write_evaluation
 from .run import train_and_evaluate
 
 log = logging.getLogger(__name__)
+
+RESUME_KEYS = (("stage2", "stage2.resume"), ("stage1", "stage1.resume"), ("stage0", "pretrain.resume"))
+"""Each stage's checkpoint folder and the train override that resumes it, latest stage first."""
 
 RUNS_FILE = "runs.txt"
 """The sweep's list of evaluation folders, in variant then seed order (``report $(cat <sweep>/runs.txt)``)."""
@@ -90,17 +94,30 @@ def evaluation_dirs(cfg: DictConfig, run: Path) -> list[Path]:
     return [run / "eval" / f"{name}_{mode}" for name, e in cfg.evaluations.items() for mode in e.negatives]
 
 
+def resume_overrides(run: Path) -> list[str]:
+    """The override that resumes an interrupted training run in ``run``: its latest stage's ``last.ckpt`` (written
+    atomically after every epoch) as that stage's resume key; none when no stage finished an epoch."""
+    for stage, key in RESUME_KEYS:
+        last = run / "checkpoints" / stage / "last.ckpt"
+        if last.is_file():
+            return [f"{key}={quoted(last)}"]
+    return []
+
+
 def train_run(cfg: DictConfig, overrides: list[str], run: Path) -> None:
     """One ``train`` run of ``overrides`` in ``run`` (nothing when it wrote its ``results.json`` already; an
-    interrupted one starts over)."""
+    interrupted one resumes, `resume_overrides`, or starts over when it finished no epoch)."""
     if (run / "results.json").is_file():
         log.info("%s: trained already", run)
         return
+    resume = resume_overrides(run)
+    if resume:
+        log.warning("%s: an interrupted run; it resumes (%s)", run, resume[0])
     for leftover in ("checkpoints", "logs"):
-        if (run / leftover).exists():
-            log.warning("%s: an interrupted run left %s/; it is removed and the run starts over", run, leftover)
+        if not resume and (run / leftover).exists():
+            log.warning("%s: an interrupted run left %s/, no epoch: removed, the run starts over", run, leftover)
             shutil.rmtree(run / leftover)
-    overrides = [*overrides, *shared_overrides(cfg), f"paths.output_dir={quoted(run)}"]
+    overrides = [*overrides, *resume, *shared_overrides(cfg), f"paths.output_dir={quoted(run)}"]
     train_cfg = compose_app("train", overrides)
     run.mkdir(parents=True, exist_ok=True)
     (run / ".hydra").mkdir(exist_ok=True)
