@@ -63,6 +63,7 @@ def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_h
         "experiment=airobject_real",
         "data=synthetic_tiny",
         "model=seqnet",
+        "stage1.monitor=frame",
         *SMALL_SEMANTIC[:6],
         *SMALL["baseline_seqnet"],
         "+trainer.fast_dev_run=true",
@@ -93,6 +94,7 @@ def test_the_real_recipe_validates_on_the_test_videos_objects_unseen_coco_views_
     assert cfg.model.temporal.normalize_frames and cfg.stage2.init_from_frame_head and cfg.stage2.start_as_candidate
     assert cfg.features.name == "semantic" and cfg.features.crops and cfg.model.encoder.floor_residual
     assert cfg.model.frame_model.head.init == "identity" and cfg.stage1.start_as_candidate
+    assert cfg.stage1.monitor == "mean"  # the TCN starts from the 3D baseline: stage 1 is chosen by it
 
 
 def _datamodule(cfg):

@@ -16,6 +16,7 @@ from airobject_pyg import evaluate, train
 from airobject_pyg.checks import CheckpointError, ConfigError, read_checkpoint
 from airobject_pyg.lightning import resume as resume_module
 from airobject_pyg.lightning.resume import AtomicCheckpointIO
+from airobject_pyg.pipeline import kept_checkpoint
 
 TINY = ["data=synthetic_tiny", *SMALL_MODEL]
 
@@ -134,10 +135,20 @@ def refused_fast(overrides: list[str], tmp_path: Path, error=ConfigError, match:
         ("stage2.module.train_negatives=all", "stage2.module.train_negatives must be one of"),
         ("datamodule.batch_size=1", "datamodule.batch_size must be an integer >= 2"),
         ("eval.seq_len=[1,0]", "eval.seq_len must be null, an integer >= 1"),
+        ("stage1.monitor=best", "stage1.monitor must be frame or mean, got 'best'"),
     ],
 )
 def test_bad_values_are_refused_before_any_work(override, match, tmp_path):
     refused_fast(["experiment=ablation_tcn", override], tmp_path, match=match)
+
+
+def test_a_mean_monitor_without_a_mean_is_refused_before_any_work(tmp_path):
+    home = tmp_path / "home"
+    netvlad = ["experiment=baseline_seqnet", "data=synthetic_tiny", "stage1.monitor=mean"]
+    cfg = compose_config("train", netvlad, tmp_path / "run", home)
+    with pytest.raises(ConfigError, match="stage1.monitor=mean .* model=seqnet reports none"):
+        train.main(cfg)
+    assert not home.exists()  # before data preparation
 
 
 def test_wrong_stage_and_missing_checkpoints_are_refused_before_any_work(tcn_run, tmp_path):
@@ -177,3 +188,15 @@ def test_an_empty_evaluation_says_why(tmp_path, tiny_home):
         del track.frames[3:], track.graphs[3:]
     with pytest.raises(ValueError, match="nothing to evaluate. The protocol needs objects with at least 4 valid"):
         datamodule.eval_dataloader("test")
+
+
+def test_a_mean_monitor_keeps_the_epoch_with_the_best_3d_baseline(tmp_path, tiny_home):
+    # stage1.monitor=mean: the epoch kept is the one whose per-sequence mean (the 3D baseline) scores best on
+    # validation, named by that score; the frame descriptor's own score does not choose.
+    overrides = ["experiment=ablation_tcn", *TINY, "stage1.max_epochs=3", "stage2.max_epochs=1", "stage1.monitor=mean"]
+    train.main(compose_config("train", overrides, tmp_path, tiny_home))
+    rows = [r for r in metrics_rows(tmp_path, "stage1") if r.get("val/3d_baseline/pr_auc")]
+    assert len(rows) == 3
+    best = max(rows, key=lambda r: float(r["val/3d_baseline/pr_auc"]))
+    kept = kept_checkpoint(tmp_path, "stage1")
+    assert kept.name == f"epoch{int(best['epoch']):03d}-pr_auc{float(best['val/3d_baseline/pr_auc']):.4f}.ckpt"

@@ -150,13 +150,24 @@ def _check_eval(cfg: DictConfig) -> None:
     _positive(cfg, "datamodule.min_keypoints")
 
 
+def _check_monitor(cfg: DictConfig) -> None:
+    monitor = cfg.stage1.get("monitor", "frame")
+    if monitor not in ("frame", "mean"):
+        raise ConfigError(f"stage1.monitor must be frame or mean, got {monitor!r}")
+    if monitor == "mean" and not cfg.model.get("mean_name"):
+        raise ConfigError(
+            f"stage1.monitor=mean chooses epochs by the mean of the frame descriptors, but model={cfg.model.name} "
+            "reports none (model.mean_name is null): use stage1.monitor=frame"
+        )
+
+
 def check_train_config(cfg: DictConfig) -> None:
     """Refuse a training config that would fail or do nothing useful, before any data is prepared.
 
     Epochs: stage 1 at least 1 (0 when it starts from pre-training, which then is its model), stage 2 and
-    pre-training at least 1; sequence and batch sizes; the negatives' names; every checkpoint path
-    (``stage1.checkpoint``, ``stage1.resume``, ``stage2.resume``, ``pretrain.resume``,
-    ``pretrain.checkpoint``) exists, reads, is of the stage
+    pre-training at least 1; ``stage1.monitor`` (frame, or mean where the model reports one); sequence and batch
+    sizes; the negatives' names; every checkpoint path (``stage1.checkpoint``, ``stage1.resume``,
+    ``stage2.resume``, ``pretrain.resume``, ``pretrain.checkpoint``) exists, reads, is of the stage
     its key takes and of the configured feature width, and a resumed one holds the networks the config builds.
 
     Raises:
@@ -165,6 +176,7 @@ def check_train_config(cfg: DictConfig) -> None:
     """
     pretrain = cfg.get("pretrain") or {}
     _epochs(cfg, "stage1.max_epochs", 0 if pretrain.get("data") else 1)
+    _check_monitor(cfg)
     _epochs(cfg, "stage2.max_epochs", 1)
     if pretrain.get("data"):
         _epochs(cfg, "pretrain.max_epochs", 1)

@@ -36,6 +36,10 @@ stage1:
   # kept when no epoch beats it on the validation split (a model that starts at its floor, model=airobject_semantic,
   # then never ends below the floor; stage 1 never below stage 0's result). A random start is never a candidate.
   start_as_candidate: false
+  # Stages 0 and 1: what chooses the epoch (and the start): frame, the frame model's own descriptor (the 2D
+  # baseline); or mean, its mean over each sequence's frames (model.mean_name, the 3D baseline), what a TCN started
+  # from the 2D head begins at (stage2.init_from_frame_head).
+  monitor: frame
   # The stage's LightningModule; the networks, names and negatives come from the model and eval groups.
   module:
     _target_: airobject_pyg.lightning.modules.FrameModule

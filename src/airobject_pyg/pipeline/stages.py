@@ -18,17 +18,17 @@ from ..config import resolved
 from ..lightning.datamodule import VideoObjectDataModule
 from ..lightning.modules import FrameModule, SequenceModule
 from .data import make_datamodule
-from .trainer import make_trainer
+from .trainer import MONITOR, make_trainer
 
 log = logging.getLogger(__name__)
 
 
 def best_module(trainer: L.Trainer, cls: type[L.LightningModule], module: L.LightningModule) -> L.LightningModule:
-    """The best checkpoint of a fit by validation PR-AUC (the fitted module when none was kept)."""
+    """The best checkpoint of a fit by its monitored validation PR-AUC (the fitted module when none was kept)."""
     cb = trainer.checkpoint_callback
     path = getattr(cb, "best_model_path", "") if cb is not None else ""
     if path and Path(path).exists():
-        log.info("best checkpoint: %s (val/pr_auc %s)", path, getattr(cb, "best_model_score", None))
+        log.info("best checkpoint: %s (%s %s)", path, cb.monitor, getattr(cb, "best_model_score", None))
         return cls.load_from_checkpoint(path, map_location="cpu")
     return module
 
@@ -42,6 +42,7 @@ def fit_stage(
     run_dir: Path,
     resume: str | None = None,
     start_as_candidate: bool = False,
+    monitor: str = MONITOR,
 ) -> L.LightningModule:
     """Fit one stage (``stage0``, ``stage1``, ``stage2``): its Trainer, checkpoints under
     ``<run_dir>/checkpoints/<stage>/``, logs under ``logs/<stage>/``; returns the best epoch's module.
@@ -50,21 +51,31 @@ def fit_stage(
     module as it starts is validated first and kept, written to ``checkpoints/<stage>/start-pr_auc<score>.ckpt``,
     when no epoch beats its validation PR-AUC (a frame model that starts at its floor never ends below the floor on
     the validation split, nor stage 1 below stage 0, nor a TCN started from the 2D head below that 3D baseline).
+    ``monitor``: the logged validation score that chooses the epoch and the start (`frame_monitor`).
     """
-    trainer = make_trainer(cfg, stage, max_epochs, datamodule.has_split("val"), run_dir)
+    trainer = make_trainer(cfg, stage, max_epochs, datamodule.has_split("val"), run_dir, monitor)
     if start_as_candidate:
-        start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0]["val/pr_auc"])
+        start_score = float(trainer.validate(module, datamodule=datamodule, verbose=False)[0][monitor])
         start_state = {k: v.clone() for k, v in module.state_dict().items()}
     begin = time.perf_counter()
     trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
     log.info("%s trained in %.0f s", stage, time.perf_counter() - begin)
     best = getattr(trainer.checkpoint_callback, "best_model_score", None)
     if start_as_candidate and (best is None or float(best) <= start_score):
-        log.info("%s: no epoch beat the start's val/pr_auc %.4f (best %s); the start is kept", stage, start_score, best)
+        log.info("%s: no epoch beat the start's %s %.4f (best %s): start kept", stage, monitor, start_score, best)
         module.load_state_dict(start_state, strict=True)
         trainer.save_checkpoint(run_dir / "checkpoints" / stage / f"start-pr_auc{start_score:.4f}.ckpt")
         return module
     return best_module(trainer, type(module), module)
+
+
+def frame_monitor(cfg: DictConfig, module: FrameModule) -> str:
+    """The validation score that chooses a frame-model stage's epoch (``stage1.monitor``, checked by
+    `check_train_config`): the frame descriptor's (``frame``) or its per-sequence mean's (``mean``, logged as
+    ``val/<mean_name>/pr_auc``)."""
+    if cfg.stage1.get("monitor", "frame") == "frame":
+        return MONITOR
+    return f"val/{module.describer.mean_name}/pr_auc"
 
 
 def frame_start_is_candidate(cfg: DictConfig, module: FrameModule, trained_start: bool, stage: str) -> bool:
@@ -109,7 +120,8 @@ def fit_stage0(cfg: DictConfig, run_dir: Path) -> FrameModule | None:
     overrides = {**(resolved(pre.get("datamodule")) or {}), "cache_names": {"val": cfg.data.name}}
     datamodule = make_datamodule(cfg, data=data, overrides=overrides).sampling("frames")
     keep_start = frame_start_is_candidate(cfg, module, False, "stage0") and datamodule.has_split("val")
-    return fit_stage(cfg, "stage0", module, datamodule, pre.max_epochs, run_dir, pre.get("resume"), keep_start)
+    monitor = frame_monitor(cfg, module)
+    return fit_stage(cfg, "stage0", module, datamodule, pre.max_epochs, run_dir, pre.get("resume"), keep_start, monitor)
 
 
 def fit_stage1(
@@ -126,7 +138,8 @@ def fit_stage1(
         return module
     frames = datamodule.sampling("frames")
     keep_start = frame_start_is_candidate(cfg, module, start_from is not None, "stage1") and frames.has_split("val")
-    return fit_stage(cfg, "stage1", module, frames, cfg.stage1.max_epochs, run_dir, cfg.stage1.resume, keep_start)
+    epochs, monitor = cfg.stage1.max_epochs, frame_monitor(cfg, module)
+    return fit_stage(cfg, "stage1", module, frames, epochs, run_dir, cfg.stage1.resume, keep_start, monitor)
 
 
 def fit_stage2(

@@ -20,12 +20,19 @@ def seed_and_log(cfg: DictConfig) -> None:
         log.info("config:\n%s", OmegaConf.to_yaml(cfg, resolve=False))
 
 
-def make_trainer(cfg: DictConfig, stage: str, max_epochs: int, has_val: bool, run_dir: Path) -> L.Trainer:
+MONITOR = "val/pr_auc"
+"""What a stage's checkpoints monitor by default: the validation PR-AUC of the stage's main method."""
+
+
+def make_trainer(
+    cfg: DictConfig, stage: str, max_epochs: int, has_val: bool, run_dir: Path, monitor: str = MONITOR
+) -> L.Trainer:
     """The Trainer of one stage (``stage0``, ``stage1``, ``stage2``): ``cfg.trainer`` with ``cfg.callbacks`` and
     ``cfg.logger`` instantiated.
 
     Each stage keeps its checkpoints in ``<run_dir>/checkpoints/<stage>/`` (every `ModelCheckpoint` callback's
-    ``dirpath``) and logs under the logger's version ``<stage>``. Without a validation split (``has_val`` false),
+    ``dirpath``) and logs under the logger's version ``<stage>``. A checkpoint callback that monitors `MONITOR`
+    monitors ``monitor`` instead (the score in its file name too). Without a validation split (``has_val`` false),
     validation is off and the checkpoints monitor nothing (``epoch<NNN>.ckpt``).
     """
     callbacks = []
@@ -35,6 +42,8 @@ def make_trainer(cfg: DictConfig, stage: str, max_epochs: int, has_val: bool, ru
         extra = {}
         if issubclass(get_class(cb._target_), ModelCheckpoint):  # each stage's checkpoints in their own folder
             extra = {"dirpath": str(run_dir / "checkpoints" / stage)}
+            if has_val and cb.get("monitor") == MONITOR and monitor != MONITOR:
+                extra |= {"monitor": monitor, "filename": cb.filename.replace(MONITOR, monitor)}
             if not has_val and cb.get("monitor"):
                 extra |= {"monitor": None, "filename": "epoch{epoch:03d}"}
         callbacks.append(instantiate(cb, **extra))

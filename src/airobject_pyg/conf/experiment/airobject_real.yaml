@@ -7,8 +7,8 @@
 # the built-in data (data=real_mix), cross-video negatives in training and evaluation, batches from several videos,
 # the TCN started from the trained 2D head. No stage 0: on this backend pre-training on views never beat its start
 # (README, Real video); the views of half the COCO images are part of stage 1's data instead.
-# The baselines trained the same way: `experiment=airobject_real model=seqnet` (NetVLAD in stage 1, SeqNet in
-# stage 2). The earlier SIFT recipe: `experiment=airobject_real features=sift model=airobject_real`.
+# The baselines trained the same way: `experiment=airobject_real model=seqnet stage1.monitor=frame` (NetVLAD in
+# stage 1, chosen by its own score: it has no mean; SeqNet in stage 2). The earlier SIFT recipe: `experiment=airobject_real features=sift model=airobject_real`.
 defaults:
   - override /data: real_mix
   - override /features: semantic
@@ -22,8 +22,11 @@ stage1:
   # One epoch (684 batches with the COCO views) and its validation take about 14 min on 2 CPU cores: the run fits
   # the 45-minute budget with one.
   max_epochs: 1
-  # Stage 1 keeps its start (the floor) when no epoch beats it on validation.
+  # Stage 1 keeps its start (the floor) when no epoch beats it on validation, judged by the 3D baseline: what the
+  # TCN starts from. Judged by the 2D baseline it kept the start over an epoch that lifted the 3D baseline on
+  # validation from 57.4 to 66.8 and 70.3 (seeds 0, 1) while the 2D score fell from 44.4 to 43.8 and 43.6.
   start_as_candidate: true
+  monitor: mean
   module:
     train_negatives: cross_video
 stage2:
