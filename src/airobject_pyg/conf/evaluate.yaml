@@ -1,7 +1,7 @@
 # python -m airobject_pyg.evaluate checkpoint=<ckpt> data=davis data.root=<dir> [eval.negatives=cross_video]
 #   [eval.seq_len=[1,2,4,8,16,null]]
-# Evaluates a trained model (a stage-1 or stage-2 checkpoint) on the test split (or `split`) of any dataset the readers know,
-# and writes results.json + pr_curve.png into the run directory.
+# Evaluates a trained model (a stage-1 or stage-2 checkpoint) on the test split (or `split`) of any dataset the
+# readers know, and writes results.json + pr_curve.png into the run directory.
 # Keypoint backend and graph builder: none given = the ones the checkpoint was trained with (recommended).
 # Giving one (features=sift, graph=delaunay) uses it, after checking it matches the checkpoint's descriptor width.
 defaults:

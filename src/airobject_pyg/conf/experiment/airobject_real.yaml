@@ -8,7 +8,8 @@
 # the TCN started from the trained 2D head. No stage 0: on this backend pre-training on views never beat its start
 # (README, Real video); the views of half the COCO images are part of stage 1's data instead.
 # The baselines trained the same way: `experiment=airobject_real model=seqnet stage1.monitor=frame` (NetVLAD in
-# stage 1, chosen by its own score: it has no mean; SeqNet in stage 2). The earlier SIFT recipe: `experiment=airobject_real features=sift model=airobject_real`.
+# stage 1, chosen by its own score: it has no mean; SeqNet in stage 2). The SIFT recipe's README numbers are of
+# commit b8c6e6b's form of this experiment (with stage 0).
 defaults:
   - override /data: real_mix
   - override /features: semantic
@@ -19,8 +20,8 @@ datamodule:
   # Several videos per batch: single-object videos get negatives, BatchNorm sees mixed statistics.
   videos_per_batch: 4
 stage1:
-  # One epoch (684 batches with the COCO views) and its validation take about 14 min on 2 CPU cores: the run fits
-  # the 45-minute budget with one.
+  # One epoch: 684 batches with the COCO views, 19 min with a second run beside it on 2 CPU cores (about 12 min at
+  # the rate measured alone), plus 2.5 min a validation pass (README, Real video).
   max_epochs: 1
   # Stage 1 keeps its start (the floor) when no epoch beats it on validation, judged by the 3D baseline: what the
   # TCN starts from. Judged by the 2D baseline it kept the start over an epoch that lifted the 3D baseline on
@@ -30,7 +31,8 @@ stage1:
   module:
     train_negatives: cross_video
 stage2:
-  # From the cached stage-1 features (about a minute an epoch).
+  # Training epochs from the cached stage-1 features take seconds; each validation pass re-runs the frame model
+  # (about 3 min with a second run beside it).
   max_epochs: 6
   init_from_frame_head: true
   start_as_candidate: true
