@@ -1,6 +1,9 @@
-"""Stage 2 from cached stage-1 features equals stage 2 through the frozen encoder: outputs, loss and gradients."""
+"""Stage 2 from cached stage-1 features equals stage 2 through the frozen encoder: outputs, loss and gradients; so do
+the evaluation descriptors read from a frame cache, at every sequence length; the cache on disk is keyed by content."""
 
 from __future__ import annotations
+
+import csv
 
 import pytest
 import torch
@@ -9,12 +12,12 @@ from hydra.utils import instantiate
 from torch_geometric.data import Data
 from torch_geometric.utils import scatter
 
-from airobject_pyg.lightning.frame_cache import FrameFeatureCache
+from airobject_pyg.lightning.frame_cache import FrameFeatureCache, cached_describer, module_digest, tracks_digest
 from airobject_pyg.lightning.modules import SequenceModule
 from airobject_pyg.nn.losses import matching_loss
 from airobject_pyg.nn.node_features import NodeFeatures
 from airobject_pyg.nn.temporal import SLP, TCN, ConcatSLPSeqNet, FrameSeqNet, MeanOfFrames
-from airobject_pyg.pipeline import make_datamodule, resolved
+from airobject_pyg.pipeline import fit_stage2, make_datamodule, resolved
 from airobject_pyg.sequence import collate, frame_to_sequence, make_sequence
 
 
@@ -123,3 +126,116 @@ def test_the_cache_needs_a_frozen_frame_model(tmp_path, tiny_home):
     module = SequenceModule(frame_model=resolved(cfg.model.frame_model), temporal=resolved(cfg.model.temporal))
     with pytest.raises(ValueError, match="eval mode"):
         FrameFeatureCache.build(module.frame_model.train(), dm.load_tracks("train"))
+
+
+def describers(cfg, tracks, cache_dir):
+    """A stage-2 module's describer over its frame model, and the same describer over a frame cache of ``tracks``."""
+    torch.manual_seed(0)
+    module = instantiate(cfg.stage2.module).eval()
+    return module.describer, cached_describer(module.describer, tracks, cache_dir)
+
+
+@pytest.mark.parametrize(
+    "model",
+    [
+        SMALL_MODEL,
+        ["model/temporal=slp", *SMALL_MODEL],
+        ["model=seqnet"],
+        ["model/temporal=concat_slp_seqnet", *SMALL_MODEL],
+    ],
+)
+def test_the_cached_describer_equals_the_frame_model_at_every_sequence_length(model, tmp_path, tiny_home):
+    cfg = compose_config("train", ["data=synthetic_tiny", *model], tmp_path, tiny_home)
+    dm = make_datamodule(cfg)
+    dm.prepare_data()
+    direct, cached = describers(cfg, dm.load_tracks("val"), tmp_path / "frames")
+    assert cached.frame_cache is not None and direct.frame_cache is None
+    for seq_len in (1, 2, None):
+        expected = direct.run(dm.eval_dataloader("val", seq_len))
+        found = cached.run(dm.eval_dataloader("val", seq_len))
+        assert set(found) == set(expected) and len(expected) >= 3  # frame, floor, temporal (and mean)
+        for name, d in expected.items():
+            torch.testing.assert_close(found[name].desc, d.desc, atol=1e-5, rtol=1e-4, msg=f"{name} at {seq_len}")
+            for key in ("obj", "video", "side"):
+                assert torch.equal(getattr(found[name], key), getattr(d, key))
+
+
+def test_an_encoder_that_reads_every_node_keeps_the_frame_model(tmp_path, tiny_home):
+    cfg = compose_config(
+        "train", ["data=synthetic_tiny", *SMALL_MODEL, "model/temporal=attention_tcn"], tmp_path, tiny_home
+    )
+    dm = make_datamodule(cfg)
+    dm.prepare_data()
+    direct, cached = describers(cfg, dm.load_tracks("val"), tmp_path / "frames")
+    assert cached is direct and not list(tmp_path.glob("frames/*"))
+    with pytest.raises(ValueError, match="reads every node"):
+        direct.with_frame_cache(FrameFeatureCache(torch.zeros(1, 0), torch.ones(1), torch.zeros(1, 4)))
+
+
+def test_frame_outputs_kept_on_disk_are_read_back_and_keyed_by_weights_and_tracks(
+    tmp_path, tiny_home, monkeypatch, caplog
+):
+    cfg = compose_config("train", ["data=synthetic_tiny", *SMALL_MODEL], tmp_path, tiny_home)
+    dm = make_datamodule(cfg)
+    dm.prepare_data()
+    tracks = dm.load_tracks("val")
+    module = instantiate(cfg.stage2.module).eval()
+    folder = tmp_path / "frames"
+    built = FrameFeatureCache.load_or_build(module.frame_model, tracks, folder)
+    (kept,) = folder.glob("*.pt")
+    # Read back, not computed: the model is not run.
+    with monkeypatch.context() as patch:
+        patch.setattr(FrameFeatureCache, "build", classmethod(lambda *a, **k: pytest.fail("built again")))
+        again = FrameFeatureCache.load_or_build(module.frame_model, tracks, folder)
+    for key in ("sums", "counts", "descriptors"):
+        assert torch.equal(getattr(again, key), getattr(built, key))
+    # Other weights, or other frames, are another key.
+    weights = {k: v.clone() for k, v in module.frame_model.state_dict().items()}
+    with torch.no_grad():
+        next(module.frame_model.parameters()).add_(0.1)
+    FrameFeatureCache.load_or_build(module.frame_model, tracks, folder)
+    assert len(list(folder.glob("*.pt"))) == 2
+    x = tracks[0].graphs[0].x
+    tracks[0].graphs[0].x = x + 1.0
+    assert tracks_digest(tracks) not in kept.name
+    FrameFeatureCache.load_or_build(module.frame_model, tracks, folder)
+    assert len(list(folder.glob("*.pt"))) == 3
+    # A truncated file is built again (with a warning), not read as numbers.
+    kept.write_bytes(kept.read_bytes()[:100])
+    tracks[0].graphs[0].x = x
+    module.frame_model.load_state_dict(weights)
+    assert module_digest(module.frame_model) in kept.name
+    with caplog.at_level("WARNING"):
+        rebuilt = FrameFeatureCache.load_or_build(module.frame_model, tracks, folder)
+    assert "cannot be read" in caplog.text
+    torch.testing.assert_close(rebuilt.descriptors, built.descriptors)
+
+
+def test_stage2_runs_the_frame_model_once_per_split_over_its_validation_passes(tmp_path, tiny_home, monkeypatch):
+    cfg = compose_config(
+        "train",
+        ["data=synthetic_tiny", *SMALL_MODEL, "stage1.max_epochs=1", "stage2.max_epochs=2", "stage2.module.lr=1e-3"],
+        tmp_path,
+        tiny_home,
+    )
+    dm = make_datamodule(cfg)
+    dm.prepare_data()
+    calls = []
+    original = FrameFeatureCache.build.__func__
+
+    def counted(cls, frame_model, tracks, *args, **kwargs):
+        calls.append(sum(len(t.graphs) for t in tracks))
+        return original(cls, frame_model, tracks, *args, **kwargs)
+
+    monkeypatch.setattr(FrameFeatureCache, "build", classmethod(counted))
+    stage1 = instantiate(cfg.stage1.module)
+    cfg.stage2.module.cached_features = True
+    module = fit_stage2(cfg, dm, stage1, tmp_path)
+    frames = {split: sum(len(t.graphs) for t in dm.load_tracks(split)) for split in ("train", "val")}
+    assert sorted(calls) == sorted(frames.values())  # once for training, once for 3 validation passes
+    # The epoch kept (the best logged validation score) scores the same through the frame model.
+    with (tmp_path / "logs" / "stage2" / "metrics.csv").open() as handle:
+        logged = [float(r["val/pr_auc"]) for r in csv.DictReader(handle) if r.get("val/pr_auc")]
+    assert len(logged) == 2
+    direct = module.eval().describer.run(dm.eval_dataloader("val"))
+    assert direct[module.main_method].score(module.negatives)["pr_auc"] == pytest.approx(max(logged), abs=1e-5)

@@ -91,6 +91,12 @@ def mean_of_frame_rows(rows: Tensor, batch: Batch) -> Tensor:
     return F.normalize(mean, dim=1)
 
 
+def reads_frame_stats(temporal: nn.Module | None) -> bool:
+    """Whether a temporal encoder (None: none) describes a sequence from per-frame statistics alone (`FrameStats`:
+    the pooled encoders), so that its describer can read a frame cache instead of running the frame model."""
+    return temporal is None or bool(getattr(temporal, "supports_frame_sums", False))
+
+
 def frame_labels(batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
     """Object, video and side of every frame of a batch of evaluation items."""
     seq = frame_to_sequence(batch)
@@ -110,6 +116,11 @@ class Describer:
         bf16: Run the encoders under bf16 autocast (CPU AMX / GPU).
         floor_name: Results name of the untrained floor (`mean_descriptor`), reported beside every model so that a
             reader sees what training adds; ``None`` to skip (the crop floors, `CROP_FLOOR_NAMES`, too).
+        frame_cache: The frame model's outputs for every frame of the items' tracks
+            (`airobject_pyg.lightning.frame_cache.FrameFeatureCache`, rows by the batch's ``frame_key``), read
+            instead of running the frame model; only where `reads_frame_stats`. The same descriptors (the frame
+            model in eval mode gives a frame the same outputs whatever else is in its batch), one frame-model pass
+            for every sequence length and every validation epoch.
     """
 
     def __init__(
@@ -121,9 +132,13 @@ class Describer:
         mean_name: str | None = "3d_baseline",
         bf16: bool = False,
         floor_name: str | None = FLOOR_NAME,
+        frame_cache=None,
     ):
         if temporal is not None and not temporal_name:
             raise ValueError("a temporal encoder needs a temporal_name for the results")
+        if frame_cache is not None and not reads_frame_stats(temporal):
+            raise ValueError(f"{type(temporal).__name__} reads every node: its describer cannot use a frame cache")
+        self.frame_cache = frame_cache
         self.frame_model = frame_model
         self.frame_name = frame_name
         self.temporal = temporal
@@ -149,20 +164,37 @@ class Describer:
             frame_model, self.frame_name, self.temporal, self.temporal_name, self.mean_name, bf16, self.floor_name
         )
 
-    @torch.no_grad()
-    def __call__(self, batch: Batch) -> dict[str, Descriptors]:
-        device = batch.x.device.type
-        with inference_autocast(self.bf16, device):
+    def with_frame_cache(self, frame_cache) -> Describer:
+        """This describer reading the frame model's outputs from ``frame_cache`` (see the class)."""
+        names = (self.temporal_name, self.mean_name, self.bf16, self.floor_name)
+        return Describer(self.frame_model, self.frame_name, self.temporal, *names, frame_cache=frame_cache)
+
+    def frame_outputs(self, batch: Batch) -> tuple[Tensor, Tensor | None]:
+        """The frame descriptors ``[F, D]`` (float32) of a batch of items and their sequence descriptors (None
+        without a temporal encoder): from the frame cache where it has one, else from the frame model."""
+        if self.frame_cache is not None:
+            if "frame_key" not in batch:
+                raise ValueError("a describer with a frame cache needs items with frame_key (evaluation_items)")
+            stats = self.frame_cache.stats(batch.frame_key.to(self.frame_cache.counts.device))
+            seq_desc = None
+            if self.temporal is not None:
+                seq_desc = self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
+            return stats.descriptors.float(), seq_desc
+        with inference_autocast(self.bf16, batch.x.device.type):
             out = self.frame_model(batch)
             seq_desc = None
             if self.temporal is not None:
                 fd = out.descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
                 seq_desc = self.temporal(out.nodes, batch, fd)
+        return out.descriptors.float(), seq_desc
+
+    @torch.no_grad()
+    def __call__(self, batch: Batch) -> dict[str, Descriptors]:
+        frame_desc, seq_desc = self.frame_outputs(batch)
         obj, video, side = frame_labels(batch)
-        result = {self.frame_name: Descriptors(out.descriptors.float(), obj, video, side)}
+        result = {self.frame_name: Descriptors(frame_desc, obj, video, side)}
         if self.mean_name:
-            fd = out.descriptors.float()
-            mean = MeanOfFrames(fd.size(1))(out.nodes, batch, fd)
+            mean = MeanOfFrames(frame_desc.size(1))(None, batch, frame_desc)
             result[self.mean_name] = Descriptors(mean, batch.obj, batch.video, batch.side)
         if self.floor_name:
             result[self.floor_name] = Descriptors(mean_descriptor(batch), batch.obj, batch.video, batch.side)

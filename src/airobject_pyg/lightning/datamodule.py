@@ -17,6 +17,7 @@ from ..data.tracks import (
     SampleDataset,
     VideoBatchSampler,
     build_tracks,
+    frame_offsets,
     frame_samples,
     process_group,
     sequence_samples,
@@ -35,13 +36,15 @@ def evaluation_items(tracks: list[ObjectTrack], seq_len: int | None = None) -> l
     """The paper's evaluation view over every valid frame of each object: the sequences of
     `airobject_pyg.eval.protocol.evaluation_positions` (query half, then reference half, in chunks of ``seq_len``
     frames; objects with fewer than 4 valid frames give none). Each item carries ``side``
-    (`airobject_pyg.eval.protocol.QUERY` or ``REFERENCE``) besides ``obj`` and ``video``.
+    (`airobject_pyg.eval.protocol.QUERY` or ``REFERENCE``) besides ``obj`` and ``video``, and ``frame_key``: its
+    frames' rows in a per-frame cache of the tracks (`frame_offsets`, `FrameFeatureCache`).
     """
     items = []
-    for tr in tracks:
+    for tr, offset in zip(tracks, frame_offsets(tracks)):
         for side, positions in evaluation_positions(len(tr.frames), seq_len):
             seq = tr.sequence(positions)
             seq.side = torch.tensor([side])
+            seq.frame_key = torch.tensor([offset + p for p in positions])
             items.append(seq)
     return items
 
@@ -128,6 +131,12 @@ class VideoObjectDataModule(L.LightningDataModule):
         view = copy.copy(self)
         view.sample = sample
         return view
+
+    @property
+    def frame_cache_dir(self) -> Path:
+        """Where frozen frame models' per-frame outputs for these tracks are kept (`FrameFeatureCache.load_or_build`):
+        beside the feature cache, keyed by the model's and the tracks' content."""
+        return self.cache_dir / "frame_outputs"
 
     def has_split(self, split: str) -> bool:
         return self.split_factories.get(split) is not None

@@ -16,7 +16,7 @@ from ..eval.protocol import NEGATIVES, ProtocolMetric
 from ..inference import Describer
 from ..nn.losses import dense_feature_loss, matching_loss, sparse_location_loss
 from ..sequence import frame_to_sequence, total_frames
-from .frame_cache import FrameFeatureCache
+from .frame_cache import FrameFeatureCache, cached_describer
 
 
 def negative_groups(train_negatives: str, video: torch.Tensor) -> torch.Tensor | None:
@@ -45,8 +45,12 @@ class _EvalMixin:
         """One `ProtocolMetric` per method the describer reports (`Describer.names`), as ``self.val_metrics``."""
         self.val_metrics = torch.nn.ModuleDict({name: ProtocolMetric(self.negatives) for name in self.describer.names})
 
+    def validation_describer(self) -> Describer:
+        """The describer of the validation batches (the module's own)."""
+        return self.describer
+
     def validation_step(self, batch, batch_idx: int) -> None:
-        for name, d in self.describer(batch).items():
+        for name, d in self.validation_describer()(batch).items():
             self.val_metrics[name].update(d.desc, d.obj, d.video, d.side)
 
     def on_validation_epoch_end(self) -> None:
@@ -167,7 +171,9 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         lr, margin, hardest_negative, reduction, negatives, train_negatives, provenance: As for `FrameModule`.
         cached_features: Train from the frozen frame model's per-frame outputs, computed once for every training
             frame at the start of fitting (`FrameFeatureCache`; the same loss and gradients, without running the
-            graph encoder at every step). Only for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline,
+            graph encoder at every step), and validate from the outputs for every validation frame, computed once
+            (`validation_describer`). Both are kept on disk for the next run over the same frame model
+            (`FrameFeatureCache.load_or_build`). Only for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline,
             SeqNet, the concatenation of SLP and SeqNet).
     """
 
@@ -200,6 +206,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
                 f"FrameSeqNet, ConcatSLPSeqNet); {type(self.temporal).__name__} does not"
             )
         self.frame_cache: FrameFeatureCache | None = None
+        self._val_describer: Describer | None = None
         self.negatives = negatives
         self.main_method = name
         self.describer = Describer(self.frame_model, frame_name, self.temporal, name, mean_name=mean_name)
@@ -233,8 +240,23 @@ class SequenceModule(_EvalMixin, L.LightningModule):
 
     def on_fit_start(self) -> None:
         if self.hparams.cached_features:
-            tracks = self.trainer.datamodule.load_tracks("train")
-            self.frame_cache = FrameFeatureCache.build(self.frame_model, tracks, device=self.device)
+            datamodule = self.trainer.datamodule
+            tracks = datamodule.load_tracks("train")
+            self.frame_cache = FrameFeatureCache.load_or_build(
+                self.frame_model, tracks, datamodule.frame_cache_dir, device=self.device
+            )
+
+    def validation_describer(self) -> Describer:
+        """With ``cached_features``, the describer over the frame model's outputs for the validation tracks, computed
+        (or read from the frame cache on disk) once: every validation pass of the stage re-runs only the temporal
+        encoder, whose descriptors are the same as from the frame model (`cached_describer`)."""
+        if not self.hparams.cached_features:
+            return self.describer
+        if self._val_describer is None:
+            datamodule = self.trainer.datamodule
+            tracks = datamodule.load_tracks("val")
+            self._val_describer = cached_describer(self.describer, tracks, datamodule.frame_cache_dir, self.device)
+        return self._val_describer
 
     def forward(self, batch) -> torch.Tensor:
         with torch.no_grad():

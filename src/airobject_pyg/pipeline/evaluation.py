@@ -15,6 +15,7 @@ from ..config import resolved
 from ..eval.plots import plot_pr_curves, write_results
 from ..inference import Describer, local_matching
 from ..lightning.datamodule import VideoObjectDataModule
+from ..lightning.frame_cache import cached_describer
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +29,8 @@ def evaluate_negatives(
     describer: Describer | None = None,
 ) -> dict[str, dict]:
     """Every method of a trained module on a split, per evaluation sequence length (``cfg.eval.seq_len``), scored
-    with each of ``negatives`` (docs/METHOD.md 3): one pass of the describer serves them all. ``describer``:
+    with each of ``negatives`` (docs/METHOD.md 3): one pass of the describer serves them all, and one pass of the
+    frame model every length (`cached_describer`, unless the temporal encoder reads every node). ``describer``:
     `load_describer`'s (None: the module's own, `Describer.for_inference`).
 
     Returns:
@@ -37,6 +39,8 @@ def evaluate_negatives(
     module.eval()
     describer = describer if describer is not None else module.describer.for_inference()
     device = next(module.parameters()).device
+    # One frame-model pass over the split serves every sequence length (kept on disk for the next evaluation).
+    describer = cached_describer(describer, datamodule.load_tracks(split), datamodule.frame_cache_dir, device)
     seq_lens = cfg.eval.seq_len if OmegaConf.is_list(cfg.eval.seq_len) else [cfg.eval.seq_len]
     results: dict[str, dict[str, dict]] = {mode: {} for mode in negatives}
     for seq_len in seq_lens:
