@@ -374,3 +374,38 @@ def test_given_runs_must_be_finished_runs(tmp_path, tiny_home):
     check("slp", [None, str(runs["stage2_run"]), None])
     with pytest.raises(ConfigError, match="must list one run per seed"):
         check("tcn", str(runs["stage1_run"]))
+
+
+def test_a_variant_may_evaluate_at_its_own_sequence_lengths(tmp_path, tiny_home):
+    cfg = compose_config("ablate", ["seq_len=[1,4,null]", "++variants.gat.seq_len=[null]"], tmp_path, tiny_home)
+    assert sweep_module.seq_len_override(cfg, "gat") == "eval.seq_len=[null]"
+    assert sweep_module.seq_len_override(cfg, "slp") == "eval.seq_len=[1,4,null]"
+    check_ablate_config(cfg)
+    with open_dict(cfg):
+        cfg.variants.gat.seq_len = [0]
+    with pytest.raises(ConfigError, match=r"variants\.gat\.seq_len must be null"):
+        check_ablate_config(cfg)
+
+
+def test_an_evaluation_of_another_split_scores_that_split_under_its_role(sweep, tmp_path):
+    cfg, _, _ = sweep
+    cfg = copy.deepcopy(cfg)
+    with open_dict(cfg):
+        cfg.evaluations = {"val": {"overrides": ["data=synthetic_tiny", "split=val"], "negatives": ["cross_video"]}}
+        cfg.seq_len = None
+    run = Path(cfg.paths.output_dir) / "slp" / "seed0"
+    checkpoint = kept_checkpoint(run, "stage2")
+    sweep_module.evaluate_run(cfg, checkpoint, tmp_path, "slp", 0)
+    found, meta = results(tmp_path / "eval" / "val_cross_video")
+    assert meta["split"] == "val" and meta["variant"] == "slp"
+    eval_cfg = compose_config(
+        "evaluate",
+        [f"checkpoint={checkpoint}", "data=synthetic_tiny", "split=val"],
+        tmp_path / "alone",
+        Path(cfg.paths.root_dir),
+    )
+    module, features, graph = load_checkpoint(eval_cfg)
+    alone = evaluate_negatives(
+        eval_cfg, make_datamodule(eval_cfg, features=features, graph=graph), module, ["cross_video"], "val"
+    )["cross_video"]
+    assert found == alone and found != results(run / "eval" / "test_cross_video")[0]

@@ -244,7 +244,8 @@ def _check_given_run(path: Path, key: str, frame: str) -> None:
 def check_ablate_config(cfg: DictConfig) -> None:
     """Refuse an ablation sweep config that cannot run, before its first training run: the seeds, every variant's
     frame source (exactly one ``base``), overrides and finished runs (one per seed, null for a seed trained here,
-    each a run folder with its checkpoints), the evaluations' negatives and the sequence lengths. (Each run's
+    each a run folder with its checkpoints), the evaluations' negatives and the sequence lengths (the sweep's and a
+    variant's own). (Each run's
     composed config is checked again by ``train_and_evaluate``.)
 
     Raises:
@@ -290,11 +291,16 @@ def check_ablate_config(cfg: DictConfig) -> None:
         negatives = evaluation.get("negatives")
         if not isinstance(negatives, list) or not negatives or not set(negatives) <= set(NEGATIVES):
             raise ConfigError(f"{key}.negatives must be a non-empty list of {NEGATIVES}, got {negatives!r}")
-    lengths = resolved(cfg.get("seq_len"))
-    lengths = lengths if isinstance(lengths, list) else [lengths]
-    for value in lengths:
+    _check_seq_len(resolved(cfg.get("seq_len")), "seq_len")
+    for name, variant in variants.items():
+        if "seq_len" in variant:
+            _check_seq_len(variant["seq_len"], f"variants.{name}.seq_len")
+
+
+def _check_seq_len(lengths, key: str) -> None:
+    for value in lengths if isinstance(lengths, list) else [lengths]:
         if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
-            raise ConfigError(f"seq_len must be null, an integer >= 1 or a list of those, got {value!r}")
+            raise ConfigError(f"{key} must be null, an integer >= 1 or a list of those, got {value!r}")
 
 
 # --- the tracking commands: track, memory, track_eval -----------------------------------------------------------

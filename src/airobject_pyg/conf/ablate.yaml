@@ -87,12 +87,12 @@ variants:
     runs: null
 
 # Where every run is evaluated: overrides of conf/evaluate.yaml (the checkpoint's own features and graph), and the
-# negatives to score. The 10 labelled objects of the recipe's test split are the only objects of their videos, so
-# within-video negatives do not exist there (every score would be a positive): cross-video only.
+# negatives to score. `val`: the recipe's validation split (398 objects: the DAVIS-2016 validation objects, views of
+# unseen COCO images, the mots_0005 pedestrians), the set that chose every epoch; `davis2017_multi`: held out.
 evaluations:
   val:
-    overrides: [data=real_mix]
-    negatives: [cross_video]
+    overrides: [data=real_mix, split=val]
+    negatives: [within_video, cross_video]
   davis2017_multi:
     overrides: [data=davis]
     negatives: [within_video, cross_video]

@@ -70,8 +70,11 @@ def shared_overrides(cfg: DictConfig) -> list[str]:
     return [f"paths.{key}={quoted(value)}" for key, value in paths.items() if key != "output_dir"]
 
 
-def seq_len_override(cfg: DictConfig) -> str:
-    lengths = resolved(cfg.seq_len)
+def seq_len_override(cfg: DictConfig, variant: str | None = None) -> str:
+    """The evaluations' sequence lengths as an override: a variant's own ``seq_len`` where it has one, else the
+    sweep's."""
+    own = cfg.variants[variant] if variant is not None else {}
+    lengths = resolved(own.seq_len if "seq_len" in own else cfg.seq_len)
     lengths = lengths if isinstance(lengths, list) else [lengths]
     return "eval.seq_len=[" + ",".join("null" if v is None else str(v) for v in lengths) + "]"
 
@@ -136,7 +139,7 @@ def evaluate_run(cfg: DictConfig, checkpoint: Path, run: Path, variant: str, see
         overrides = [
             f"checkpoint={quoted(checkpoint)}",
             *evaluation.overrides,
-            seq_len_override(cfg),
+            seq_len_override(cfg, variant),
             f"seed={seed}",
             *shared_overrides(cfg),
             f"paths.output_dir={quoted(run / 'eval')}",
@@ -151,11 +154,11 @@ def evaluate_run(cfg: DictConfig, checkpoint: Path, run: Path, variant: str, see
             graph=eval_cfg.get("graph"),
         )
         datamodule = make_datamodule(eval_cfg, features=loaded.features, graph=loaded.graph)
-        modes = list(evaluation.negatives)
-        results = evaluate_negatives(eval_cfg, datamodule, loaded.module, modes, describer=loaded.describer)
+        modes, split = list(evaluation.negatives), eval_cfg.split
+        results = evaluate_negatives(eval_cfg, datamodule, loaded.module, modes, split, loaded.describer)
         meta = {"evaluation": name, "variant": variant, "seed": seed, "checkpoint": str(checkpoint)}
         for mode, found in results.items():
-            write_evaluation(eval_cfg, found, folders[mode], mode, meta=meta, plot=False)  # report plots them
+            write_evaluation(eval_cfg, found, folders[mode], mode, split, meta=meta, plot=False)  # report plots them
 
 
 def run_variant(
