@@ -59,6 +59,9 @@ def sweep_config(out: Path, home: Path, given_seed0: Path | None = None):
         cfg.evaluations = EVALUATIONS
         for name, variant in cfg.variants.items():
             variant.overrides = SEQNET_SMALL if name == "seqnet" else [*variant.overrides, *SMALL_MODEL]
+            variant.overrides.append(
+                "++trainer.limit_train_batches=1"
+            )  # the recipe's one batch, not the variant's share
         if given_seed0 is not None:
             cfg.variants.tcn.runs = [str(given_seed0), None]
     return cfg
@@ -210,7 +213,12 @@ def test_the_report_gives_each_method_its_seed_spread_from_the_results_files(swe
         table = table_rows(block)
         assert set(table) == methods
         for method, cells in table.items():
-            assert cells == [*(spread(expected[method, n, mode]) for n in ("1", "2", "half")), "2"], (method, mode)
+            # The encoders that read every node are evaluated on whole halves only (their own seq_len): "-" elsewhere.
+            want = [
+                spread(expected[method, n, mode]) if (method, n, mode) in expected else "-" for n in ("1", "2", "half")
+            ]
+            assert cells == [*want, "2"], (method, mode)
+        assert table["airobject_gat"][:2] == ["-", "-"] and table["airobject_slp"][0] != "-"
         for frame, mean in (
             ("2d_baseline", "3d_baseline"),
             ("2d_baseline_complete_graph", "3d_baseline_complete_graph"),
@@ -391,7 +399,12 @@ def test_an_evaluation_of_another_split_scores_that_split_under_its_role(sweep, 
     cfg, _, _ = sweep
     cfg = copy.deepcopy(cfg)
     with open_dict(cfg):
-        cfg.evaluations = {"val": {"overrides": ["data=synthetic_tiny", "split=val"], "negatives": ["cross_video"]}}
+        cfg.evaluations = {
+            "val": {
+                "overrides": ["data=synthetic_tiny", "split=val", "eval.seq_len=[null]"],
+                "negatives": ["cross_video"],
+            }
+        }
         cfg.seq_len = None
     run = Path(cfg.paths.output_dir) / "slp" / "seed0"
     checkpoint = kept_checkpoint(run, "stage2")
@@ -400,7 +413,7 @@ def test_an_evaluation_of_another_split_scores_that_split_under_its_role(sweep, 
     assert meta["split"] == "val" and meta["variant"] == "slp"
     eval_cfg = compose_config(
         "evaluate",
-        [f"checkpoint={checkpoint}", "data=synthetic_tiny", "split=val"],
+        [f"checkpoint={checkpoint}", "data=synthetic_tiny", "split=val", "eval.seq_len=[null]"],
         tmp_path / "alone",
         Path(cfg.paths.root_dir),
     )

@@ -20,7 +20,11 @@ recipe: [experiment=airobject_real]
 # `overrides` (of the recipe) make the variant; `runs` (one per seed, in seeds order; null for a seed trained here)
 # are finished runs to evaluate instead of training here: run folders with checkpoints/<stage>/ (for the base variant
 # also a run that stopped after stage 1, or a stage-1 .ckpt: its stage 2 is then trained here).
-# cached_features=false for the encoders that read every node (attention, temporal GAT, unique features).
+# cached_features=false for the encoders that read every node (attention, temporal GAT, unique features): they
+# re-run the frozen frame model at every step and every evaluation (about 36 ms a frame on 2 CPU cores: 7 min an
+# epoch over the recipe's 11,305 training frames, 2.5 min a pass over its validation split), so they are shortened
+# to fit the sweep on 2 cores: one stage-2 epoch over a quarter of the training sequences, evaluated on whole halves
+# only (`seq_len`, a variant's own sequence lengths). The pooled encoders read the frame cache and run in full.
 variants:
   # AirObject as the recipe trains it: the frame-normalised TCN (docs/METHOD.md 5).
   tcn:
@@ -39,6 +43,9 @@ variants:
       - model/temporal=attention_tcn
       - model.name=airobject_attention_tcn
       - stage2.module.cached_features=false
+      - stage2.max_epochs=1
+      - ++trainer.limit_train_batches=0.25
+    seq_len: [null]
     runs: null
   slp:
     frame: shared
@@ -53,6 +60,9 @@ variants:
       - model.temporal.width=256
       - model.name=airobject_gat
       - stage2.module.cached_features=false
+      - stage2.max_epochs=1
+      - ++trainer.limit_train_batches=0.25
+    seq_len: [null]
     runs: null
   concat_slp_seqnet:
     frame: shared
@@ -67,6 +77,9 @@ variants:
       - model/temporal=unique_features
       - model.name=airobject_unique_features
       - stage2.module.cached_features=false
+      - stage2.max_epochs=1
+      - ++trainer.limit_train_batches=0.25
+    seq_len: [null]
     runs: null
   # Paper Table 2: fully connected object graphs. The graph is the frame model's input, so stage 1 trains again (from
   # the Delaunay run's stage 0: shortened, no pre-training on complete graphs), with the graph attention computed

@@ -34,19 +34,21 @@ def evaluate_negatives(
     `load_describer`'s (None: the module's own, `Describer.for_inference`).
 
     Returns:
-        Negatives -> method name (``<name>[s_l=<length>|half]`` when ``cfg.eval.seq_len`` is a list) -> summary.
+        Negatives -> method name (``<name>[s_l=<length>|half]`` when ``cfg.eval.seq_len`` is a list, even of one
+        length) -> summary.
     """
     module.eval()
     describer = describer if describer is not None else module.describer.for_inference()
     device = next(module.parameters()).device
     # One frame-model pass over the split serves every sequence length (kept on disk for the next evaluation).
     describer = cached_describer(describer, datamodule.load_tracks(split), datamodule.frame_cache_dir, device)
-    seq_lens = cfg.eval.seq_len if OmegaConf.is_list(cfg.eval.seq_len) else [cfg.eval.seq_len]
+    listed = OmegaConf.is_list(cfg.eval.seq_len)  # a list, even of one length, names its results by length
+    seq_lens = cfg.eval.seq_len if listed else [cfg.eval.seq_len]
     results: dict[str, dict[str, dict]] = {mode: {} for mode in negatives}
     for seq_len in seq_lens:
         loader = datamodule.eval_dataloader(split, seq_len)
         for name, descs in describer.run(loader, device).items():
-            key = name if len(seq_lens) == 1 else f"{name}[s_l={seq_len if seq_len else 'half'}]"
+            key = f"{name}[s_l={seq_len if seq_len else 'half'}]" if listed else name
             for mode in negatives:
                 results[mode][key] = descs.score(mode)
                 label = key if len(negatives) == 1 else f"{key} ({mode})"
