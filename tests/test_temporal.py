@@ -513,3 +513,22 @@ def test_the_floor_is_the_mean_of_the_unit_keypoint_descriptors():
         torch.testing.assert_close(out[b], F.normalize(F.normalize(x, dim=1).mean(dim=0), dim=0))
     with pytest.raises(ValueError, match=r"batch.x must be \[N="):
         run(MeanDescriptor(D_P + 1), samples)
+
+
+@pytest.mark.parametrize("name", ["attention_tcn", "attention_tcn_full_width"])
+def test_attention_equals_padded_multihead_attention(name):
+    # Reference: nn.MultiheadAttention over the sequences padded to one length, the padding masked out of the keys
+    # (the layer's own batched form, whose [B, heads, N, N] scores the fused per-sequence form never holds).
+    from torch_geometric.utils import to_dense_batch
+
+    encoder = build(name)
+    batch, feats, _ = assemble(make_samples([[3, 5], [4], [6, 1, 2]], seed=3))
+    with torch.no_grad():
+        h = encoder.down(feats.x_s)
+        dense, mask = to_dense_batch(h, batch.batch, batch_size=batch.num_graphs)
+        padded, _ = encoder.attn(dense, dense, dense, key_padding_mask=~mask, need_weights=False)
+        x = feats.x_s + encoder.up(padded[mask])
+        expected = encoder.tcn.pool(x, batch.batch, batch.num_graphs)
+        found = encoder(feats, batch)
+    assert padded[mask].abs().max() > 0
+    torch.testing.assert_close(found, expected)

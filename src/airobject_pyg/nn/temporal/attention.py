@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 from torch_geometric.data import Batch
-from torch_geometric.utils import to_dense_batch
 
 from airobject_pyg.nn.node_features import NodeFeatures
 from airobject_pyg.nn.temporal.base import TemporalEncoder, num_sequences
@@ -14,8 +15,8 @@ from airobject_pyg.nn.temporal.tcn import TCN
 class AttentionTCN(TemporalEncoder):
     """One multi-head self-attention layer over all ``N_s`` nodes of each sequence, residual, then the TCN.
 
-    Attention is fully connected across the frames of a sequence and never crosses sequences: the nodes are
-    padded per sequence with ``to_dense_batch`` and the padding is masked out of the keys.
+    Attention is fully connected across the frames of a sequence and never crosses sequences: each sequence's nodes
+    attend among themselves (`attend`, memory linear in its node count).
 
     Cost: at ``D_o = 2048`` a full-width ``nn.MultiheadAttention`` costs ``4 D_o^2`` (16.8M) multiply-adds per
     node in its projections. With ``attn_dim = E`` the layer works in a bottleneck instead: a Linear ``D_o -> E``
@@ -52,11 +53,26 @@ class AttentionTCN(TemporalEncoder):
         self.attn.out_proj.reset_parameters()
         self.attn._reset_parameters()
 
+    def attend(self, h: Tensor) -> Tensor:
+        """``self.attn`` over the ``[n, E]`` nodes of one sequence, through
+        `torch.nn.functional.scaled_dot_product_attention`: the same numbers as ``self.attn(h, h, h)``, without the
+        ``[heads, n, n]`` score matrix (its fused kernels keep memory linear in ``n``; a whole half of a real object
+        has tens of thousands of nodes, whose padded scores over a batch need tens of gigabytes)."""
+        attn, n = self.attn, h.size(0)
+        heads, width = attn.num_heads, attn.embed_dim
+        q, k, v = F.linear(h, attn.in_proj_weight, attn.in_proj_bias).chunk(3, dim=-1)
+        q, k, v = (t.view(n, heads, width // heads).transpose(0, 1).unsqueeze(0) for t in (q, k, v))
+        dropout = attn.dropout if self.training else 0.0
+        out = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
+        return attn.out_proj(out.squeeze(0).transpose(0, 1).reshape(n, width))
+
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
         """Self-attention over each sequence's nodes, then the TCN (`TemporalEncoder.forward`)."""
         self.check_inputs(feats, batch, frame_descriptors)
         size = num_sequences(batch)
-        dense, mask = to_dense_batch(self.down(feats.x_s), batch.batch, batch_size=size)
-        attended, _ = self.attn(dense, dense, dense, key_padding_mask=~mask, need_weights=False)
-        x = feats.x_s + self.up(attended[mask])
+        order = torch.argsort(batch.batch, stable=True)  # a sequence's nodes together (a PyG batch has them so)
+        h = self.down(feats.x_s)[order]
+        counts = torch.bincount(batch.batch, minlength=size).tolist()
+        attended = torch.cat([self.attend(part) for part in torch.split(h, counts) if part.numel()])
+        x = feats.x_s + self.up(attended[torch.argsort(order)])
         return self.tcn.pool(x, batch.batch, size)
