@@ -191,17 +191,22 @@ def test_the_report_gives_each_method_its_seed_spread_from_the_results_files(swe
             given.setdefault((method, length[:-1], meta["negatives"], meta["seed"]), []).append(summary["pr_auc"])
     # A method several variants report has one value per seed (one model): the 2D and 3D baselines (the base run's
     # frame model, in every variant but the complete graph and SeqNet), the floor (the same features, in all).
-    assert len(given["2d_baseline", "half", "cross_video", 0]) == len(cfg.variants) - 2
-    assert len(given["baseline_mean_descriptor", "half", "cross_video", 1]) == len(cfg.variants)
+    # (At whole halves: the temporal GAT is evaluated on chunks of 4 frames only.)
+    assert len(given["2d_baseline", "half", "cross_video", 0]) == len(cfg.variants) - 3
+    assert len(given["2d_baseline", "4", "cross_video", 0]) == 1
+    assert len(given["baseline_mean_descriptor", "half", "cross_video", 1]) == len(cfg.variants) - 1
     assert all(len(set(values)) == 1 for values in given.values())
     expected = {
         (method, length, mode): [given[method, length, mode, seed][0] for seed in SEEDS]
         for method, length, mode, _ in given
     }
     methods = {method for method, _, _ in expected}
-    variants = {f"airobject{s}" for s in ("", "_paper_tcn", "_attention_tcn", "_slp", "_gat", "_concat_slp_seqnet")}
+    variants = {f"airobject{s}" for s in ("", "_paper_tcn", "_attention_tcn", "_slp", "_concat_slp_seqnet")}
     variants |= {"airobject_unique_features", "airobject_complete_graph", "seqnet", "netvlad"}
-    assert variants | {"2d_baseline", "3d_baseline", "baseline_mean_descriptor"} <= methods == set(rows)
+    # The main table is at whole halves: the temporal GAT, evaluated on chunks of 4 frames only, is not in it.
+    halves = {method for method, length, _ in expected if length == "half"}
+    assert variants | {"2d_baseline", "3d_baseline", "baseline_mean_descriptor"} <= halves == set(rows)
+    assert methods == halves | {"airobject_gat"}
     for (method, length, mode), values in expected.items():
         if length == "half":  # columns: within-video PR-AUC, runs, cross-video PR-AUC, runs
             column = 0 if mode == "within_video" else 2
@@ -209,21 +214,22 @@ def test_the_report_gives_each_method_its_seed_spread_from_the_results_files(swe
     assert len(by_length) == 2
     for block, mode in zip(by_length, ("within_video", "cross_video")):
         assert block.startswith(f"synthetic_tiny ({mode})")
-        assert "| Method | s_l=1 | s_l=2 | all | runs |" in block
+        assert "| Method | s_l=1 | s_l=2 | s_l=4 | all | runs |" in block  # s_l=4: the temporal GAT's own
         table = table_rows(block)
         assert set(table) == methods
+        lengths = ("1", "2", "4", "half")
         for method, cells in table.items():
-            # The encoders that read every node are evaluated on whole halves only (their own seq_len): "-" elsewhere.
-            want = [
-                spread(expected[method, n, mode]) if (method, n, mode) in expected else "-" for n in ("1", "2", "half")
-            ]
+            # The encoders that read every node are evaluated at their own lengths only: "-" elsewhere.
+            want = [spread(expected[method, n, mode]) if (method, n, mode) in expected else "-" for n in lengths]
             assert cells == [*want, "2"], (method, mode)
-        assert table["airobject_gat"][:2] == ["-", "-"] and table["airobject_slp"][0] != "-"
+        assert table["airobject_gat"][:2] + table["airobject_gat"][3:] == ["-", "-", "-", "2"]
+        assert table["airobject_attention_tcn"][:3] == ["-"] * 3 and table["airobject_slp"][0] != "-"
         for frame, mean in (
             ("2d_baseline", "3d_baseline"),
             ("2d_baseline_complete_graph", "3d_baseline_complete_graph"),
         ):
-            assert table[frame] == [table[frame][0]] * 3 + ["2"] and table[mean][0] == table[frame][0]
+            frame_cells = [c for c in table[frame][:-1] if c != "-"]
+            assert frame_cells == [frame_cells[0]] * len(frame_cells) and table[mean][0] == table[frame][0]
     assert (tmp_path / "pr_curves.png").stat().st_size > 0 and (tmp_path / "seq_len.png").stat().st_size > 0
 
 

@@ -62,7 +62,10 @@ variants:
       - stage2.module.cached_features=false
       - stage2.max_epochs=1
       - ++trainer.limit_train_batches=0.25
-    seq_len: [null]
+      # Validated and evaluated on chunks of 4 frames: its k nearest nodes by x_L (2048 wide) over a whole half,
+      # tens of thousands of nodes, made one validation batch take over 12 min on 2 CPU cores.
+      - datamodule.eval_seq_len=4
+    seq_len: [4]
     runs: null
   concat_slp_seqnet:
     frame: shared
