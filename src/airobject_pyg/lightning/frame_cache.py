@@ -17,7 +17,6 @@ a seed, and their evaluations) compute them once.
 from __future__ import annotations
 
 import hashlib
-import io
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -121,7 +120,7 @@ class FrameFeatureCache:
             descriptors.append(out.descriptors.float())
         if not graphs:
             raise ValueError("FrameFeatureCache.build got no frame")
-        return cls(torch.cat(sums).float(), torch.cat(counts), torch.cat(descriptors).float())
+        return cls(torch.cat(sums), torch.cat(counts), torch.cat(descriptors))
 
     @classmethod
     def load_or_build(
@@ -152,13 +151,7 @@ class FrameFeatureCache:
                 log.warning("%s cannot be read (%s): built again", path, err)
         built = cls.build(frame_model, tracks, device=device, bf16=bf16)
         rows = {"sums": built.sums.cpu(), "counts": built.counts.cpu(), "descriptors": built.descriptors.cpu()}
-
-        def write(f) -> None:
-            buffer = io.BytesIO()
-            torch.save(rows, buffer)
-            f.write(buffer.getvalue())
-
-        atomic_write(path, write)
+        atomic_write(path, lambda f: torch.save(rows, f))
         log.info("frame outputs of %d frames kept in %s", frames, path)
         return built
 
