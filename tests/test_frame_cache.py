@@ -239,3 +239,15 @@ def test_stage2_runs_the_frame_model_once_per_split_over_its_validation_passes(t
     assert len(logged) == 2
     direct = module.eval().describer.run(dm.eval_dataloader("val"))
     assert direct[module.main_method].score(module.negatives)["pr_auc"] == pytest.approx(max(logged), abs=1e-5)
+
+
+def test_validation_with_another_datamodule_reads_that_datamodules_frames(tmp_path, tiny_home):
+    cfg = compose_config("train", ["data=synthetic_tiny", *SMALL_MODEL], tmp_path, tiny_home)
+    module = instantiate(cfg.stage2.module, cached_features=True).eval()
+    first, other = make_datamodule(cfg), make_datamodule(cfg)
+    first.prepare_data()
+    for dm in (first, other):
+        module.trainer = type("T", (), {"datamodule": dm})()  # the hook reads trainer.datamodule only
+        describer = module.validation_describer()
+        assert describer.frame_cache is not None and module._val_describer[0] is dm.load_tracks("val")
+    assert module.validation_describer() is describer  # the same datamodule: built once

@@ -206,7 +206,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
                 f"FrameSeqNet, ConcatSLPSeqNet); {type(self.temporal).__name__} does not"
             )
         self.frame_cache: FrameFeatureCache | None = None
-        self._val_describer: Describer | None = None
+        self._val_describer: tuple[list, Describer] | None = None  # (the val tracks, their describer)
         self.negatives = negatives
         self.main_method = name
         self.describer = Describer(self.frame_model, frame_name, self.temporal, name, mean_name=mean_name)
@@ -252,11 +252,12 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         encoder, whose descriptors are the same as from the frame model (`cached_describer`)."""
         if not self.hparams.cached_features:
             return self.describer
-        if self._val_describer is None:
-            datamodule = self.trainer.datamodule
-            tracks = datamodule.load_tracks("val")
-            self._val_describer = cached_describer(self.describer, tracks, datamodule.frame_cache_dir, self.device)
-        return self._val_describer
+        datamodule = self.trainer.datamodule
+        tracks = datamodule.load_tracks("val")
+        if self._val_describer is None or self._val_describer[0] is not tracks:  # another datamodule's split
+            describer = cached_describer(self.describer, tracks, datamodule.frame_cache_dir, self.device)
+            self._val_describer = (tracks, describer)
+        return self._val_describer[1]
 
     def forward(self, batch) -> torch.Tensor:
         with torch.no_grad():
