@@ -59,9 +59,8 @@ def sweep_config(out: Path, home: Path, given_seed0: Path | None = None):
         cfg.evaluations = EVALUATIONS
         for name, variant in cfg.variants.items():
             variant.overrides = SEQNET_SMALL if name == "seqnet" else [*variant.overrides, *SMALL_MODEL]
-            variant.overrides.append(
-                "++trainer.limit_train_batches=1"
-            )  # the recipe's one batch, not the variant's share
+            # The recipe's one batch, not the variant's share of the batches.
+            variant.overrides += ["++trainer.limit_train_batches=1", "++stage1.trainer.limit_train_batches=1"]
         if given_seed0 is not None:
             cfg.variants.tcn.runs = [str(given_seed0), None]
     return cfg

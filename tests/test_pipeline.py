@@ -359,6 +359,19 @@ def test_stage0_can_come_from_a_checkpoint(tmp_path, tiny_home):
         check_train_config(wrong)
 
 
+def test_a_stage_s_own_trainer_arguments_override_the_trainer_for_that_stage_alone(tmp_path, tiny_home):
+    """``stage1.trainer`` shortens stage 1 (the ablation sweep's complete graph and NetVLAD) and leaves stage 2."""
+    from airobject_pyg.pipeline import make_trainer
+
+    cfg = compose_config(
+        "train", ["++trainer.limit_train_batches=0.5", "++stage1.trainer.limit_train_batches=0.25"], tmp_path, tiny_home
+    )
+    assert make_trainer(cfg, "stage1", 1, True, tmp_path).limit_train_batches == 0.25
+    assert make_trainer(cfg, "stage2", 1, True, tmp_path).limit_train_batches == 0.5
+    assert make_trainer(cfg, "stage0", 1, True, tmp_path).limit_train_batches == 0.5
+    assert make_trainer(cfg, "stage1", 1, False, tmp_path).limit_val_batches == 0  # no val split: validation off
+
+
 def test_the_checkpoint_a_run_kept_for_a_stage(tmp_path):
     from airobject_pyg.checks import CheckpointError
     from airobject_pyg.pipeline import kept_checkpoint

@@ -85,8 +85,9 @@ variants:
     seq_len: [null]
     runs: null
   # Paper Table 2: fully connected object graphs. The graph is the frame model's input, so stage 1 trains again (from
-  # the Delaunay run's stage 0: shortened, no pre-training on complete graphs), with the graph attention computed
-  # densely (gat_complete: the same layer, without GATConv's per-edge messages). Its own names for its 2D and 3D rows.
+  # the Delaunay run's stage 0 where it has one; the recipe has none), with the graph attention computed densely
+  # (gat_complete: the same layer, without GATConv's per-edge messages). Its own names for its 2D and 3D rows.
+  # Shortened: its stage 1 over a quarter of the recipe's batches (its stage 2 reads the frame cache, in full).
   complete_graph:
     frame: stage0
     overrides:
@@ -95,11 +96,13 @@ variants:
       - model.name=airobject_complete_graph
       - model.frame_name=2d_baseline_complete_graph
       - model.mean_name=3d_baseline_complete_graph
+      - ++stage1.trainer.limit_train_batches=0.25
     runs: null
-  # NetVLAD (stages 0-1) and SeqNet (stage 2) trained the same way (the real recipe's baselines).
+  # NetVLAD (stage 1, chosen by its own score: it has no mean) and SeqNet (stage 2) trained the same way (the real
+  # recipe's baselines). Shortened like complete_graph: stage 1 over a quarter of the batches.
   seqnet:
     frame: own
-    overrides: [model=seqnet]
+    overrides: [model=seqnet, stage1.monitor=frame, ++stage1.trainer.limit_train_batches=0.25]
     runs: null
 
 # Where every run is evaluated: overrides of conf/evaluate.yaml (the checkpoint's own features and graph), and the

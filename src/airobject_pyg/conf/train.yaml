@@ -32,6 +32,8 @@ stage1:
   # Resume an interrupted stage-1 run from this checkpoint (e.g. <run>/checkpoints/stage1/last.ckpt).
   resume: null
   max_epochs: 8
+  # Trainer arguments for this stage alone, over `trainer` (e.g. limit_train_batches: 0.25 for a shortened stage).
+  trainer: {}
   # Stages 0 and 1: count the frame model's start as a candidate of the epoch choice, validated before training and
   # kept when no epoch beats it on the validation split (a model that starts at its floor, model=airobject_semantic,
   # then never ends below the floor; stage 1 never below stage 0's result). A random start is never a candidate.
@@ -66,6 +68,7 @@ stage1:
 stage2:
   resume: null
   max_epochs: 4
+  trainer: {}
   # Start the TCN from the trained 2D head's map: stage 2 then begins at a node-weighted 3D baseline (bias 0), or
   # at the 3D baseline itself with model.temporal.normalize_frames (the head's bias too).
   # false keeps the paper's random initialisation.

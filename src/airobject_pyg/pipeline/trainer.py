@@ -33,7 +33,8 @@ def make_trainer(
     Each stage keeps its checkpoints in ``<run_dir>/checkpoints/<stage>/`` (every `ModelCheckpoint` callback's
     ``dirpath``) and logs under the logger's version ``<stage>``. A checkpoint callback that monitors `MONITOR`
     monitors ``monitor`` instead (the score in its file name too). Without a validation split (``has_val`` false),
-    validation is off and the checkpoints monitor nothing (``epoch<NNN>.ckpt``).
+    validation is off and the checkpoints monitor nothing (``epoch<NNN>.ckpt``). ``cfg.<stage>.trainer`` (e.g.
+    ``stage1.trainer.limit_train_batches=0.25``) overrides ``cfg.trainer`` for that stage alone.
     """
     callbacks = []
     for cb in (cfg.get("callbacks") or {}).values():
@@ -48,5 +49,8 @@ def make_trainer(
                 extra |= {"monitor": None, "filename": "epoch{epoch:03d}"}
         callbacks.append(instantiate(cb, **extra))
     logger = instantiate(cfg.logger, version=stage) if cfg.get("logger") else False
-    extra = {} if has_val else {"limit_val_batches": 0}
+    own = OmegaConf.select(cfg, f"{stage}.trainer", default=None)
+    extra = {} if own is None else OmegaConf.to_container(own)
+    if not has_val:
+        extra["limit_val_batches"] = 0
     return instantiate(cfg.trainer, max_epochs=max_epochs, callbacks=callbacks, logger=logger, **extra)
