@@ -135,6 +135,35 @@ def test_streaming_descriptor_equals_the_batch_encoder_after_every_frame(name):
         torch.testing.assert_close(streamed, expected, atol=1e-5, rtol=1e-4)
 
 
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: FrameSeqNet(D_P, num_clusters=D_O // D_P, out_dim=24, kernel=3),
+        lambda: ConcatSLPSeqNet(D_O, seqnet_dim=10, seq_kernel=3),
+    ],
+    ids=["seqnet", "concat_slp_seqnet"],
+)
+def test_seqnet_with_a_longer_filter_describes_an_object_from_its_first_frame(make):
+    """SeqNet's filter of 3 frames over an object seen once or twice: the window is read with its first frame
+    repeated in front (the batch encoder's descriptor of that padded sequence), then as its last 3 frames; a window
+    shorter than the filter is refused."""
+    torch.manual_seed(5)
+    frame_model, encoder = small_model(make())  # FrameSeqNet reads the frame descriptors, D_O wide
+    assert encoder.min_frames == 3
+    with pytest.raises(ValueError, match="window=2 is shorter"):
+        StreamingDescriber(frame_model, encoder, "temporal", window=2)
+    describer, builder = StreamingDescriber(frame_model, encoder, "temporal", window=4), ObjectGraphBuilder()
+    state, graphs = ObjectState(), []
+    for p in object_frames(np.random.default_rng(1), 6):
+        (found,) = observe_points(describer, builder, [{1: p}], min_keypoints=3)
+        describer.add(state, found[1])
+        graphs.append(frame_graph(p, builder, 3))
+        window = graphs[-4:]
+        padded = [window[0]] * (3 - len(window)) + window
+        expected = batch_descriptor("temporal", frame_model, encoder, padded)
+        torch.testing.assert_close(describer.describe([state])[0], expected, atol=1e-5, rtol=1e-4)
+
+
 def box_mask(x0: int, y0: int = 2, size: int = 6, shape=(20, 40)) -> np.ndarray:
     mask = np.zeros(shape, bool)
     mask[y0 : y0 + size, x0 : x0 + size] = True

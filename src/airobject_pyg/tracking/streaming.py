@@ -11,7 +11,8 @@ baseline, `MeanOfFrames`) and ``floor`` (the untrained floor, `MeanDescriptor`).
 sum of the unit per-frame embeddings (the crop floors' mean, `airobject_pyg.inference.mean_of_frame_rows`), and
 ``single_frame`` needs only the last frame. Temporal encoders that cannot stream (attention TCN, temporal GAT,
 unique features, SLP & SeqNet, SeqNet with a longer filter) keep the graphs of the object's last ``window`` frames
-and run the frame model and encoder over them: a bounded cost, and the descriptor of those frames only.
+and run the frame model and encoder over them: a bounded cost, and the descriptor of those frames only (SeqNet's
+filter of ``k`` frames reads an object seen fewer times with its first frame repeated in front).
 
 What each method needs of a frame (`StreamingDescriber.usable`): the model's methods and the floor a graph (enough
 keypoints in the mask), the crop methods the frame's crop embedding (`airobject_pyg.features.crops`), which every
@@ -116,6 +117,11 @@ class StreamingDescriber:
             raise ValueError(f"method {method!r} needs a trained frame model (a checkpoint)")
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
+        if method == "temporal" and window < temporal.min_frames:
+            raise ValueError(
+                f"window={window} is shorter than the temporal encoder's {temporal.min_frames} frames (SeqNet's "
+                "temporal filter): give window >= that"
+            )
         self.frame_model = frame_model.eval() if frame_model is not None else None
         self.temporal = temporal.eval() if temporal is not None else None
         self.method = method
@@ -221,7 +227,11 @@ class StreamingDescriber:
             return F.normalize(torch.stack([s.embedding_sums[self.method] for s in states]), dim=1)
         if self._encoder is not None:
             return self._encoder.readout(torch.cat([s.pooled for s in states]))
-        sequences = [make_sequence(list(s.window), obj=0, video=0) for s in states]
+        # A window shorter than the encoder reads (SeqNet's filter over an object's first frames) is read with its
+        # first frame repeated in front: the object as first seen, held still until it has enough frames.
+        need = self.temporal.min_frames
+        windows = [[s.window[0]] * (need - len(s.window)) + list(s.window) for s in states]
+        sequences = [make_sequence(w, obj=0, video=0) for w in windows]
         batch = collate(sequences).to(self.device)
         with inference_autocast(self.bf16, self.device.type):
             out = self.frame_model(batch)

@@ -64,6 +64,7 @@ class TemporalEncoder(nn.Module):
         streams: Whether an object's descriptor can be kept as a state that each new frame updates in constant
             time (`PooledEncoder.init_state`, ``update``, ``readout``); the others need the frames themselves (a
             tracker keeps a window of them).
+        min_frames: The fewest frames a sequence may have (SeqNet's temporal filter length; 1 for the others).
         out_dim: Length of the output descriptor.
         d_o: Width of what the encoder reads per node (``x_s``; the keypoint descriptors for the floor) or per frame
             (the frame descriptors, for encoders that read only those).
@@ -74,6 +75,7 @@ class TemporalEncoder(nn.Module):
     uses_keypoints: ClassVar[bool] = False
     supports_frame_sums: ClassVar[bool] = False
     streams: ClassVar[bool] = False
+    min_frames: int = 1
 
     def __init__(self, d_o: int, out_dim: int) -> None:
         super().__init__()

@@ -101,6 +101,10 @@ class ConcatSLPSeqNet(TemporalEncoder):
         self.slp = SLP(d_o)
         self.seqnet = SeqNet(d_o, seqnet_dim, kernel=seq_kernel)
 
+    @property
+    def min_frames(self) -> int:
+        return self.seqnet.kernel
+
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
         """The SLP descriptor and SeqNet over the frame descriptors, concatenated, L2: ``[B, D_o + seqnet_dim]``
         (`TemporalEncoder.forward`)."""

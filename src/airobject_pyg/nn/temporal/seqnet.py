@@ -40,6 +40,10 @@ class FrameSeqNet(PooledEncoder):
     def streams(self) -> bool:
         return self.seqnet.kernel == 1
 
+    @property
+    def min_frames(self) -> int:
+        return self.seqnet.kernel
+
     def frame_terms(self, stats: FrameStats) -> tuple[Tensor, Tensor]:
         """The frame descriptor, weight 1 per frame (``kernel=1`` only)."""
         self._check_streams()
