@@ -111,6 +111,41 @@ def test_edited_masks_are_extracted_again(tmp_path):
     assert stats.stale == 1 and len(cache.load("v1").frames) == 4
 
 
+def test_a_dataset_copied_anew_keeps_its_cache_and_an_edit_of_the_same_size_does_not(tmp_path):
+    """New modification times on the same bytes (a dataset copied again, as ../shared is at every session) keep
+    the cache: the stamps differ, the files' content digests agree. An image rewritten with other bytes of the same
+    size, and an older file without a content digest, are extracted again."""
+    import pickle
+
+    from airobject_pyg.data.video import FileStamp
+
+    root = davis_layout(tmp_path / "davis")
+    cache = FeatureCache.for_dataset(tmp_path / "cache", SIFT(), "davis", DavisDataset(root))
+    cache.extract(DavisDataset(root), progress=False)
+    before = cache.load("v0").frames
+    later = time.time() + 3600
+    for path in root.rglob("*.*"):
+        os.utime(path, (later, later))
+    stamp = DavisDataset(root).fingerprint("v0")
+    assert isinstance(stamp, FileStamp) and not cache.has("v0", str(stamp))  # the stamp alone: stale
+    assert pickle.loads(pickle.dumps(stamp)) == stamp  # it travels to DataLoader workers as the string
+    stats = cache.extract(DavisDataset(root), progress=False)
+    assert stats.cached == 2 and stats.stale == 0 and stats.frames == 0
+    assert [sorted(f) for f in cache.load("v0").frames] == [sorted(f) for f in before]
+    image = root / "JPEGImages" / "v1" / "00002.jpg"
+    data = bytearray(image.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # other bytes, the same size: found by the content digest
+    image.write_bytes(bytes(data))
+    os.utime(image, (later, later))
+    stats = cache.extract(DavisDataset(root), progress=False)
+    assert stats.stale == 1 and stats.cached == 1
+    with np.load(cache.path("v0")) as npz:  # a file from before the content digest: the stamp decides, as it did
+        arrays = {key: npz[key] for key in npz.files if key != "source_content"}
+        arrays["source"] = np.array("an older stamp")
+    np.savez(cache.path("v0"), **arrays)
+    assert not cache.has("v0", DavisDataset(root).fingerprint("v0"))
+
+
 def test_an_edited_json_video_is_extracted_again_alone(tmp_path):
     root = ytvis_layout(tmp_path / "yt")
     dataset = YTVISDataset(root / "train.json", root / "train" / "JPEGImages")

@@ -44,9 +44,40 @@ class Video:
         return sorted({i for f in self.frames for i in f.masks})
 
 
-def file_stamp(paths: Iterable[str | os.PathLike], extra: str = "") -> str:
+class FileStamp(str):
+    """A `file_stamp`: the digest of files' paths, sizes and times, which also knows how to digest their bytes.
+
+    `content` is what the feature cache falls back to when the stamp differs: a dataset copied anew (new
+    modification times, the same files) keeps its cache, an edited one does not.
+    """
+
+    def __new__(cls, stamp: str, paths: tuple[str, ...] = (), extra: str = "") -> FileStamp:  # defaults: pickle
+        obj = super().__new__(cls, stamp)
+        obj._paths, obj._extra, obj._content = paths, extra, None
+        return obj
+
+    def content(self) -> str:
+        """A digest of ``extra`` and of each file's bytes in order (names and times left out), read once."""
+        if self._content is None:
+            digest = hashlib.blake2b(self._extra.encode(), digest_size=20)
+            for path in self._paths:
+                try:
+                    with open(path, "rb") as handle:
+                        file_digest = hashlib.blake2b(digest_size=20)
+                        while chunk := handle.read(1 << 20):
+                            file_digest.update(chunk)
+                    digest.update(file_digest.digest())
+                except FileNotFoundError:
+                    digest.update(b"missing")
+            self._content = digest.hexdigest()
+        return self._content
+
+
+def file_stamp(paths: Iterable[str | os.PathLike], extra: str = "") -> FileStamp:
     """A digest of files' paths, sizes and modification times (plus ``extra`` text): it changes when a file is
-    edited, replaced, added or removed, without reading the files. A missing file stamps as missing."""
+    edited, replaced, added or removed, without reading the files. A missing file stamps as missing. Its
+    `FileStamp.content` digests the files' bytes instead."""
+    paths = tuple(str(path) for path in paths)
     digest = hashlib.sha1(extra.encode())
     for path in paths:
         try:
@@ -54,7 +85,7 @@ def file_stamp(paths: Iterable[str | os.PathLike], extra: str = "") -> str:
             digest.update(f"{path}\t{st.st_size}\t{st.st_mtime_ns}\n".encode())
         except FileNotFoundError:
             digest.update(f"{path}\tmissing\n".encode())
-    return digest.hexdigest()
+    return FileStamp(digest.hexdigest(), paths, extra)
 
 
 @runtime_checkable

@@ -35,7 +35,7 @@ import numpy as np
 from filelock import FileLock, Timeout
 from tqdm.auto import tqdm
 
-from airobject_pyg.data.video import Video, VideoDataset, fingerprint
+from airobject_pyg.data.video import FileStamp, Video, VideoDataset, fingerprint
 from airobject_pyg.features.base import KeypointBackend
 from airobject_pyg.features.cache_format import (
     FORMAT_VERSION,
@@ -219,10 +219,12 @@ class FeatureCache:
             return []
         return partial.frames
 
-    def _pack_video(self, video: Video, frames: list[dict[int, ObjectPoints]], source: str) -> dict[str, np.ndarray]:
+    def _pack_video(
+        self, video: Video, frames: list[dict[int, ObjectPoints]], source: str, content: str = ""
+    ) -> dict[str, np.ndarray]:
         paths = [str(f.image_path) for f in video.frames[: len(frames)]]
         size = (video.height, video.width)
-        return pack(video.name, frames, size, paths, self.backend.dim, source, self.crop_keys, self.crop_dim)
+        return pack(video.name, frames, size, paths, self.backend.dim, source, self.crop_keys, self.crop_dim, content)
 
     def extract_video(
         self, video: Video, stats: ExtractStats | None = None, progress: bool = False, source: str | None = None
@@ -263,7 +265,8 @@ class FeatureCache:
         finally:
             bar.close()
             stats.bad_frames += len(skipped or [])
-        self._write(self.path(video.name), self._pack_video(video, frames, source))
+        content = source.content() if isinstance(source, FileStamp) else ""  # the frames' files are in the page cache
+        self._write(self.path(video.name), self._pack_video(video, frames, source, content))
         with contextlib.suppress(FileNotFoundError):
             self._partial_path(video.name).unlink()
 

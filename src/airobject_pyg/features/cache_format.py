@@ -7,7 +7,9 @@ object's crop embeddings (the embedder's ``keys``: ``crop``, and ``crop_masked``
 `airobject_pyg.features.crops.CROP_KEYS`).
 It records the format version (`FORMAT_VERSION`: a file of another version is extracted again) and the reader's
 ``fingerprint`` of what the video was read from (``source``; `airobject_pyg.data.video`), so that edited masks or
-replaced frames are never served from an old file.
+replaced frames are never served from an old file, and, for a stamp of files, the digest of their bytes
+(``source_content``): a file whose stamp differs but whose files hold the same bytes (the dataset copied anew, with
+new modification times) is still current.
 
 Directories: ``<backend name>-<hash of its settings>`` (`settings_key`) and, below it, ``<data name>-<hash of the
 dataset's root>`` (`dataset_key`). How files are written (atomically), resumed, locked and shared between processes
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from airobject_pyg.data.video import VideoDataset
+from airobject_pyg.data.video import FileStamp, VideoDataset
 from airobject_pyg.features.base import KeypointBackend
 from airobject_pyg.features.crops import CropEmbedder
 from airobject_pyg.features.objects import ObjectPoints
@@ -109,6 +111,7 @@ def pack(
     source: str,
     crop_keys: tuple[str, ...] = (),
     crop_dim: int = 0,
+    source_content: str = "",
 ) -> dict[str, np.ndarray]:
     """The arrays of a video file (`KEYS`, and ``crop_keys``) for the frames done so far.
 
@@ -121,6 +124,7 @@ def pack(
         source: The reader's fingerprint of the video.
         crop_keys: The crop embeddings to store (the crop embedder's ``keys``; none without one).
         crop_dim: Their width.
+        source_content: The digest of the bytes of the files ``source`` stamps (`FileStamp.content`; "" unknown).
     """
     entries = [(t, obj, points) for t, objects in enumerate(frames) for obj, points in objects.items()]
     counts = np.array([len(p) for _, _, p in entries], dtype=np.int64)
@@ -132,6 +136,7 @@ def pack(
         "version": np.array(FORMAT_VERSION),
         "name": np.array(name),
         "source": np.array(source),
+        "source_content": np.array(source_content),
         "image_size": np.array(image_size, dtype=np.int64),
         "image_paths": np.array(list(image_paths), dtype=str).reshape(len(frames)),
         "frame": np.array([t for t, _, _ in entries], dtype=np.int64),
@@ -212,7 +217,9 @@ def file_version(path: Path) -> int | None:
 
 def is_current(path: Path, crop_keys: tuple[str, ...] = (), source: str | None = None) -> bool:
     """Whether a video file is usable: it exists, opens, has this format's arrays (and the crop embeddings
-    ``crop_keys``) and, when ``source`` (the reader's fingerprint now) is given, was computed from that.
+    ``crop_keys``) and, when ``source`` (the reader's fingerprint now) is given, was computed from that: the same
+    stamp, or, for a `FileStamp` that differs, the same bytes of the same files (`FileStamp.content`; files
+    written before that was recorded are then extracted again).
 
     This reads the archive's index and two small arrays, not the features (cheap for a large cache);
     `read_video_file` checks everything.
@@ -224,6 +231,11 @@ def is_current(path: Path, crop_keys: tuple[str, ...] = (), source: str | None =
             keys = {*KEYS, *crop_keys}
             if not keys <= set(npz.files) or int(npz["version"]) != FORMAT_VERSION:
                 return False
-            return source is None or str(npz["source"]) == source
+            if source is None or str(npz["source"]) == source:
+                return True
+            if not isinstance(source, FileStamp) or "source_content" not in npz.files:
+                return False
+            stored = str(npz["source_content"])
+            return bool(stored) and stored == source.content()
     except _READ_ERRORS:
         return False
