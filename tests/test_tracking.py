@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import importlib.util
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -491,3 +492,20 @@ def test_the_tracker_observes_the_graphs_and_crops_the_training_tracks_hold(tmp_
         torch.testing.assert_close(found[key].embeddings["crop"], graph.crop[0])
     with pytest.raises(ValueError, match=r"image must be a colour BGR image \[H, W, 3\] for this backend, got grey"):
         tracker.observe(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), [frame.masks[1]])
+
+
+def test_the_tracking_benchmark_times_the_track_command_s_tracker(checkpoint, capsys):
+    """`benchmarks/track.py` builds its tracker from conf/track.yaml as `track` does (it went stale when the
+    association settings moved there), fp32 and bf16, on a few real frames."""
+    bench_file = Path(__file__).resolve().parents[1] / "benchmarks" / "track.py"
+    spec = importlib.util.spec_from_file_location("bench_track", bench_file)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    root = shared_data() / "davis2017_multi"
+    quick = ["--root", str(root), "--frames", "2", "--repeats", "1", "--lengths", "1", "2", "--identities", "1", "20"]
+    for extra in ([], ["--bf16", "association.min_hits=2"]):
+        bench.main(["--checkpoint", str(checkpoint), *quick, *extra])
+        out = capsys.readouterr().out
+        assert "ms at 20 identities" in out and "video schoolgirls: 2 frames" in out and "method=temporal" in out
+        assert out.count("frames/s") == 2 and "update at 2 frames: streaming" in out
+        assert ("bf16" in out) == bool(extra)
