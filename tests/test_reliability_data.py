@@ -112,8 +112,8 @@ def test_edited_masks_are_extracted_again(tmp_path):
 
 
 def test_a_dataset_copied_anew_keeps_its_cache_and_an_edit_of_the_same_size_does_not(tmp_path):
-    """New modification times on the same bytes (a dataset copied again, as ../shared is at every session) keep
-    the cache: the stamps differ, the files' content digests agree. An image rewritten with other bytes of the same
+    """New modification times on the same bytes (a dataset copied again, as ../shared is at every session) and
+    the same files by another path keep the cache: the stamps differ, the files' content digests agree. An image rewritten with other bytes of the same
     size, and an older file without a content digest, are extracted again."""
     import pickle
 
@@ -132,6 +132,13 @@ def test_a_dataset_copied_anew_keeps_its_cache_and_an_edit_of_the_same_size_does
     stats = cache.extract(DavisDataset(root), progress=False)
     assert stats.cached == 2 and stats.stale == 0 and stats.frames == 0
     assert [sorted(f) for f in cache.load("v0").frames] == [sorted(f) for f in before]
+    other = tmp_path / "clone" / ".." / "davis_link"  # the same files by another path (a second clone's ../shared)
+    (tmp_path / "clone").mkdir()
+    (tmp_path / "davis_link").symlink_to(root)
+    stats = FeatureCache.for_dataset(tmp_path / "cache", SIFT(), "davis", DavisDataset(other)).extract(
+        DavisDataset(other), progress=False
+    )
+    assert stats.cached == 2 and stats.frames == 0
     image = root / "JPEGImages" / "v1" / "00002.jpg"
     data = bytearray(image.read_bytes())
     data[len(data) // 2] ^= 0xFF  # other bytes, the same size: found by the content digest
