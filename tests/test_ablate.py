@@ -342,8 +342,8 @@ def test_the_real_sweeps_variants_compose_on_the_real_recipe(tmp_path, tiny_home
     ("change", "message"),
     [
         ({"seeds": [0, 0]}, "must not repeat"),
-        ({"variants": {"tcn": {"frame": "shared"}}}, "exactly one variant must have frame: base"),
-        ({"variants": {"slp": {"frame": "base"}}}, "exactly one variant must have frame: base"),
+        ({"variants": {"tcn": {"frame": "shared"}}}, r"share the base run's frame model .*give a frame: base"),
+        ({"variants": {"slp": {"frame": "base"}}}, "at most one variant may have frame: base"),
         ({"variants": {"slp": {"frame": "twice"}}}, r"variants.slp.frame must be one of"),
         ({"variants": {"seqnet": {"runs": ["a"]}}}, r"one run per seed \(3"),
         ({"variants": {"seqnet": {"runs": ["/nowhere", None, None]}}}, "/nowhere is not a run folder$"),
@@ -427,3 +427,20 @@ def test_an_evaluation_of_another_split_scores_that_split_under_its_role(sweep, 
         eval_cfg, make_datamodule(eval_cfg, features=features, graph=graph), module, ["cross_video"], "val"
     )["cross_video"]
     assert found == alone and found != results(run / "eval" / "test_cross_video")[0]
+
+
+def test_a_sweep_of_variants_with_their_own_frame_model_needs_no_base_run(tmp_path, tiny_home):
+    """The graph ablation and SeqNet train their own frame model: a sweep of them alone (more seeds of the costly
+    variants) runs no base run, and its runs are those the full sweep would make."""
+    cfg = sweep_config(tmp_path / "sweep", tiny_home)
+    with open_dict(cfg):
+        cfg.seeds = [3]
+        cfg.variants = {name: cfg.variants[name] for name in ("complete_graph", "seqnet")}
+    check_ablate_config(cfg)
+    folders = ablate.main(cfg)
+    assert sorted((tmp_path / "sweep").iterdir()) == [
+        tmp_path / "sweep" / n for n in ("complete_graph", "runs.txt", "seqnet")
+    ]
+    assert len(folders) == 4 and all((f / "results.json").is_file() for f in folders)
+    assert {results(f)[1]["variant"] for f in folders} == {"complete_graph", "seqnet"}
+    assert (tmp_path / "sweep" / "complete_graph" / "seed3" / "checkpoints" / "stage1").is_dir()  # its own stage 1

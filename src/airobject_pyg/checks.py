@@ -243,7 +243,7 @@ def _check_given_run(path: Path, key: str, frame: str) -> None:
 
 def check_ablate_config(cfg: DictConfig) -> None:
     """Refuse an ablation sweep config that cannot run, before its first training run: the seeds, every variant's
-    frame source (exactly one ``base``), overrides and finished runs (one per seed, null for a seed trained here,
+    frame source (at most one ``base``, and one where a variant is ``shared``), overrides and finished runs (one per seed, null for a seed trained here,
     each a run folder with its checkpoints), the evaluations' negatives and the sequence lengths (the sweep's and a
     variant's own). (Each run's
     composed config is checked again by ``train_and_evaluate``.)
@@ -265,8 +265,11 @@ def check_ablate_config(cfg: DictConfig) -> None:
     if not isinstance(variants, dict) or not variants:
         raise ConfigError("variants must name at least one variant")
     bases = [name for name, v in variants.items() if isinstance(v, dict) and v.get("frame") == "base"]
-    if len(bases) != 1:
-        raise ConfigError(f"exactly one variant must have frame: base (the recipe's own run), got {bases}")
+    if len(bases) > 1:
+        raise ConfigError(f"at most one variant may have frame: base (the recipe's own run), got {bases}")
+    shared = [name for name, v in variants.items() if isinstance(v, dict) and v.get("frame") == "shared"]
+    if shared and not bases:
+        raise ConfigError(f"variants {shared} share the base run's frame model (frame: shared): give a frame: base")
     for name, variant in variants.items():
         key = f"variants.{name}"
         if not isinstance(variant, dict) or variant.get("frame") not in FRAME_SOURCES:

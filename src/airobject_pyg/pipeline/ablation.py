@@ -186,8 +186,8 @@ def run_variant(
     elif given is None and variant.frame == "shared":
         train_run(cfg, [*overrides, f"stage1.checkpoint={quoted(frame.stage1)}"], run)
     elif given is None and variant.frame == "stage0":
-        if frame.stage0 is None:
-            log.warning("%s seed %d: the base run has no stage 0; this variant trains its own", name, seed)
+        if frame is None or frame.stage0 is None:
+            log.warning("%s seed %d: no base run with a stage 0; this variant trains its own", name, seed)
             train_run(cfg, overrides, run)
         else:
             train_run(cfg, [*overrides, f"pretrain.checkpoint={quoted(frame.stage0)}"], run)
@@ -202,7 +202,8 @@ def run_variant(
 
 
 def run_sweep(cfg: DictConfig) -> list[Path]:
-    """The whole sweep, seed by seed, the base variant first; writes ``<sweep>/runs.txt``.
+    """The whole sweep, seed by seed, the base variant first (a sweep of variants that train their own frame
+    model, ``stage0`` and ``own``, may leave it out); writes ``<sweep>/runs.txt``.
 
     Returns:
         Every evaluation folder (each with its ``results.json``), in variant order, seed by seed within a variant.
@@ -210,8 +211,8 @@ def run_sweep(cfg: DictConfig) -> list[Path]:
     check_ablate_config(cfg)
     if cfg.get("print_config"):
         log.info("config:\n%s", OmegaConf.to_yaml(cfg, resolve=False))
-    base = next(name for name, v in cfg.variants.items() if v.frame == "base")
-    order = [base, *(name for name in cfg.variants if name != base)]
+    base = next((name for name, v in cfg.variants.items() if v.frame == "base"), None)
+    order = [name for name in cfg.variants if name == base] + [name for name in cfg.variants if name != base]
     runs: dict[str, list[Path]] = {name: [] for name in cfg.variants}
     for index, seed in enumerate(cfg.seeds):
         frame = None
