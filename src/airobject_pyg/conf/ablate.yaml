@@ -99,10 +99,11 @@ variants:
       - ++stage1.trainer.limit_train_batches=0.25
     runs: null
   # NetVLAD (stage 1, chosen by its own score: it has no mean) and SeqNet (stage 2) trained the same way (the real
-  # recipe's baselines). Shortened like complete_graph: stage 1 over a quarter of the batches.
+  # recipe's baselines). NetVLAD's stage 1 is cheap (a quarter of its epoch took 42 s on 2 CPU cores); SeqNet's 85M
+  # weights (4096 x 32 clusters x 648) make a stage-2 epoch about 4 min: shortened to 2 of the recipe's 6 epochs.
   seqnet:
     frame: own
-    overrides: [model=seqnet, stage1.monitor=frame, ++stage1.trainer.limit_train_batches=0.25]
+    overrides: [model=seqnet, stage1.monitor=frame, stage2.max_epochs=2]
     runs: null
 
 # Where every run is evaluated: overrides of conf/evaluate.yaml (the checkpoint's own features and graph), and the
