@@ -50,7 +50,7 @@ def make_trainer(
         callbacks.append(instantiate(cb, **extra))
     logger = instantiate(cfg.logger, version=stage) if cfg.get("logger") else False
     own = OmegaConf.select(cfg, f"{stage}.trainer", default=None)
-    extra = {} if own is None else OmegaConf.to_container(own)
+    extra = {} if own is None else OmegaConf.to_container(own, resolve=True)
     if not has_val:
         extra["limit_val_batches"] = 0
     return instantiate(cfg.trainer, max_epochs=max_epochs, callbacks=callbacks, logger=logger, **extra)
