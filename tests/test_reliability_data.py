@@ -113,8 +113,9 @@ def test_edited_masks_are_extracted_again(tmp_path):
 
 def test_a_dataset_copied_anew_keeps_its_cache_and_an_edit_of_the_same_size_does_not(tmp_path):
     """New modification times on the same bytes (a dataset copied again, as ../shared is at every session) and
-    the same files by another path keep the cache: the stamps differ, the files' content digests agree. An image rewritten with other bytes of the same
-    size, and an older file without a content digest, are extracted again."""
+    the same files by another path keep the cache: the stamps differ, the files' content digests agree, and the
+    file takes the new stamp. An image rewritten with other bytes of the same size, and an older file without a
+    content digest, are extracted again."""
     import pickle
 
     from airobject_pyg.data.video import FileStamp
@@ -132,6 +133,7 @@ def test_a_dataset_copied_anew_keeps_its_cache_and_an_edit_of_the_same_size_does
     stats = cache.extract(DavisDataset(root), progress=False)
     assert stats.cached == 2 and stats.stale == 0 and stats.frames == 0
     assert [sorted(f) for f in cache.load("v0").frames] == [sorted(f) for f in before]
+    assert cache.has("v0", str(DavisDataset(root).fingerprint("v0")))  # restamped: the next run reads no bytes
     other = tmp_path / "clone" / ".." / "davis_link"  # the same files by another path (a second clone's ../shared)
     (tmp_path / "clone").mkdir()
     (tmp_path / "davis_link").symlink_to(root)

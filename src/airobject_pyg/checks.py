@@ -243,10 +243,10 @@ def _check_given_run(path: Path, key: str, frame: str) -> None:
 
 def check_ablate_config(cfg: DictConfig) -> None:
     """Refuse an ablation sweep config that cannot run, before its first training run: the seeds, every variant's
-    frame source (at most one ``base``, and one where a variant is ``shared``), overrides and finished runs (one per seed, null for a seed trained here,
-    each a run folder with its checkpoints), the evaluations' negatives and the sequence lengths (the sweep's and a
-    variant's own). (Each run's
-    composed config is checked again by ``train_and_evaluate``.)
+    frame source (at most one ``base``, and one where a variant is ``shared``), overrides and finished runs (one per
+    seed, null for a seed trained here, each a run folder with its checkpoints), the evaluations' negatives and the
+    sequence lengths (the sweep's and a variant's own). (Each run's composed config is checked again by
+    ``train_and_evaluate``.)
 
     Raises:
         ConfigError: A value is missing, of the wrong type or out of range.

@@ -186,6 +186,20 @@ class FeatureCache:
     def _write(self, path: Path, arrays: dict[str, np.ndarray]) -> None:
         atomic_write(path, lambda f: np.savez(f, **arrays))
 
+    def _stamp_differs(self, video_name: str, source: str | None) -> bool:
+        """Whether a current file was found current by its files' bytes, not by its stamp (new times, another path)."""
+        if source is None:
+            return False
+        with np.load(self.path(video_name), allow_pickle=False) as npz:
+            return str(npz["source"]) != source
+
+    def _restamp(self, video_name: str, source: str) -> None:
+        """Record the stamp of today's files in a file their bytes matched, so the next check reads only stamps."""
+        path = self.path(video_name)
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {key: npz[key] for key in npz.files}
+        self._write(path, arrays | {"source": np.array(str(source))})
+
     def _write_settings(self) -> None:
         record = {"backend": self.backend.name, "dim": self.backend.dim, "settings": self.backend.settings()}
         if self.crops is not None:
@@ -320,7 +334,7 @@ class FeatureCache:
         """Extract one video unless it is cached and current, holding its lock; False when another process holds
         the lock and ``wait`` is false."""
         source = fingerprint(dataset, name)
-        if self.has(name, source):
+        if self.has(name, source) and not self._stamp_differs(name, source):
             stats.cached += 1
             return True
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -330,7 +344,9 @@ class FeatureCache:
         except Timeout:
             return False
         try:
-            if self.has(name, source):  # the other process finished it meanwhile
+            if self.has(name, source):  # the other process finished it meanwhile, or the files only moved
+                if self._stamp_differs(name, source):
+                    self._restamp(name, source)
                 stats.cached += 1
                 return True
             if self.has(name):
