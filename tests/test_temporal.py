@@ -45,12 +45,21 @@ ENCODERS = {
     "attention_tcn_full_width": lambda: AttentionTCN(D_O, heads=3, attn_dim=None),
     "slp": lambda: SLP(D_O),
     "gat": lambda: TemporalGAT(D_O, k=2),
-    "gat_bottleneck": lambda: TemporalGAT(D_O, k=3, width=8),
+    # Its `up` map starts at zero (the layer adds nothing, tested below): drawn here, so the tests see the layer.
+    "gat_bottleneck": lambda: drawn_up(TemporalGAT(D_O, k=3, width=8)),
     "concat_slp_seqnet": lambda: ConcatSLPSeqNet(D_O, seqnet_dim=10),
     "unique_features": lambda: UniqueFeaturesTCN(D_O),
     "mean_of_frames": lambda: MeanOfFrames(D_O),
 }
 SIZES = [[3, 1, 4], [2], [5, 2, 2, 1], [1]]
+
+
+def drawn_up(encoder: TemporalGAT) -> TemporalGAT:
+    """A temporal GAT whose bottleneck's ``up`` map is drawn, as after training (it starts at zero)."""
+    with torch.no_grad():
+        encoder.up.weight.normal_(std=0.5)
+        encoder.up.bias.normal_(std=0.1)
+    return encoder
 
 
 @dataclass
@@ -334,6 +343,22 @@ class SumConv(torch.nn.Module):
     def forward(self, x: Tensor, edge_index: Tensor) -> Tensor:
         out = torch.zeros_like(x).index_add_(0, edge_index[1], x[edge_index[0]])
         return self.lin(out)
+
+
+def test_a_temporal_gat_with_a_bottleneck_starts_as_its_tcn_pool():
+    """Known answer: with ``up`` at zero the layer adds nothing, at construction and after `reset_parameters`."""
+    torch.manual_seed(0)
+    encoder = TemporalGAT(D_O, k=3, width=8).double().eval()
+    batch, feats, _ = assemble(make_samples(SIZES, seed=15))
+    for _ in range(2):
+        pool = encoder.tcn.pool(feats.x_s, batch.batch, len(SIZES))
+        torch.testing.assert_close(run(encoder, make_samples(SIZES, seed=15)), pool, atol=1e-12, rtol=0)
+        encoder.reset_parameters()
+    torch.manual_seed(0)
+    encoder = TemporalGAT(D_O, k=3, width=8).double().train()  # and the layer learns: `up` takes gradients first
+    out = encoder(feats, batch)
+    (out * torch.randn_like(out)).sum().backward()
+    assert encoder.up.weight.grad.abs().sum() > 0
 
 
 def test_temporal_gat_takes_a_layer_factory():

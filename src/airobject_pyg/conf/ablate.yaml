@@ -51,8 +51,8 @@ variants:
     frame: shared
     overrides: [model/temporal=slp, model.name=airobject_slp]
     runs: null
-  # The temporal GAT in a 256-wide bottleneck: at full width its [E, 2048] messages over 16 sequences of 4 frames of
-  # real objects (about 160,000 edges) need gigabytes.
+  # The temporal GAT in a 256-wide bottleneck, whose output map starts at zero (the start is its TCN's). At full width
+  # its [E, 2048] messages over 16 sequences of 4 frames of real objects (about 160,000 edges) need gigabytes.
   gat:
     frame: shared
     overrides:

@@ -69,7 +69,10 @@ class TemporalGAT(TemporalEncoder):
     frames of its sequence (`temporal_knn_edges`) and keeps its own frame's edges (``batch.edge_index``). The layer
     is ``x_s + up(conv(down(x_s), edges))``; by default ``conv`` is ``GATConv(D_o, D_o, heads=1)`` (4.2M
     parameters at D_o = 2048). Its messages are ``E x width`` numbers (E about ``(k + 7) N``), so ``width``
-    (a Linear bottleneck ``D_o -> width -> D_o`` around the layer) bounds memory on long sequences.
+    (a Linear bottleneck ``D_o -> width -> D_o`` around the layer) bounds memory on long sequences. The
+    bottleneck's ``up`` map starts at zero (and `reset_parameters` puts it back there): the layer then adds nothing,
+    and the untrained encoder is its TCN pool of ``x_s``, where the pooled encoders start (from the 2D head,
+    `init_from_head`); training only adds the layer's messages to it. Without a bottleneck the layer starts drawn.
 
     Args:
         d_o: Node feature and descriptor width ``D_o``.
@@ -99,6 +102,18 @@ class TemporalGAT(TemporalEncoder):
         self.conv = GATConv(inner, inner, heads=1) if conv is None else conv(in_channels=inner, out_channels=inner)
         self.up = nn.Identity() if width is None else nn.Linear(width, d_o)
         self.tcn = TCN(d_o)
+        self._start_at_the_pool()
+
+    def _start_at_the_pool(self) -> None:
+        """Zero the bottleneck's ``up`` map (class docstring): the residual layer then adds nothing."""
+        if isinstance(self.up, nn.Linear):
+            nn.init.zeros_(self.up.weight)
+            nn.init.zeros_(self.up.bias)
+
+    def reset_parameters(self) -> None:
+        """Re-draw every layer, the bottleneck's ``up`` map back to zero."""
+        super().reset_parameters()
+        self._start_at_the_pool()
 
     def forward(self, feats: NodeFeatures, batch: Batch, frame_descriptors: Tensor | None = None) -> Tensor:
         """A graph attention layer over the temporal node graph, then the TCN (`TemporalEncoder.forward`)."""
