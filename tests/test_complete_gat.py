@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import pytest
 import torch
 from torch_geometric.nn import GATConv
@@ -11,6 +14,7 @@ from airobject_pyg.graphs import complete_edges
 from airobject_pyg.nn.complete_gat import CompleteGATConv, complete_blocks
 
 SIZES = [5, 1, 3, 7, 2]
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 def batch_of_complete_graphs(sizes: list[int]) -> torch.Tensor:
@@ -73,3 +77,15 @@ def test_other_graphs_go_through_gatconv_unchanged():
     edges, five = batch_of_complete_graphs([3, 2]), torch.randn(5, 6, dtype=torch.float64)
     assert torch.equal(no_loops(five, edges), no_loops_ref(five, edges))
     assert dense(x[:0], torch.empty(2, 0, dtype=torch.long)).shape == (0, 8)
+
+
+def test_the_topology_benchmark_times_the_sweep_s_two_frame_models(capsys):
+    """`benchmarks/topology.py` builds the recipe's frame model and the complete_graph variant's, and prints both."""
+    spec = importlib.util.spec_from_file_location("bench_topology", BENCHMARKS / "topology.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    medians = bench.main(["--batches", "1", "--batch-size", "2"])
+    out = capsys.readouterr().out
+    assert "complete / delaunay:" in out and "1 batches of 2 objects" in out
+    assert medians["complete"]["edges"] >= medians["delaunay"]["edges"] > 0
+    assert all(m["eval"] > 0 and m["train"] > 0 for m in medians.values())

@@ -87,7 +87,8 @@ variants:
   # Paper Table 2: fully connected object graphs. The graph is the frame model's input, so stage 1 trains again (from
   # the Delaunay run's stage 0 where it has one; the recipe has none), with the graph attention computed densely
   # (gat_complete: the same layer, without GATConv's per-edge messages). Its own names for its 2D and 3D rows.
-  # Shortened: its stage 1 over a quarter of the recipe's batches (its stage 2 reads the frame cache, in full).
+  # Trained in full, as the recipe: real objects average 83 keypoints (95% under 240), where a frame costs the same
+  # as on Delaunay edges (benchmarks/encode.py --graph complete).
   complete_graph:
     frame: stage0
     overrides:
@@ -96,7 +97,6 @@ variants:
       - model.name=airobject_complete_graph
       - model.frame_name=2d_baseline_complete_graph
       - model.mean_name=3d_baseline_complete_graph
-      - ++stage1.trainer.limit_train_batches=0.25
     runs: null
   # NetVLAD (stage 1, chosen by its own score: it has no mean) and SeqNet (stage 2) trained the same way (the real
   # recipe's baselines). NetVLAD's stage 1 is cheap (a quarter of its epoch took 42 s on 2 CPU cores); SeqNet's 85M
