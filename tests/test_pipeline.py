@@ -390,3 +390,30 @@ def test_the_checkpoint_a_run_kept_for_a_stage(tmp_path):
     assert kept_checkpoint(tmp_path, "stage1").name == "start-pr_auc0.6000.ckpt"
     with pytest.raises(CheckpointError, match="has no stage2 checkpoints"):
         kept_checkpoint(tmp_path, "stage2")
+
+
+def test_a_mixed_split_is_scored_by_part_as_each_part_alone(checkpoint, tmp_path, tiny_home):
+    """``eval.by_part``: each part of a `VideoUnion` split scores as an evaluation of that part by itself (its items,
+    its negatives), both negatives, every sequence length; the whole set's rows are unchanged (known answer)."""
+    union = "{_target_:airobject_pyg.data.splits.VideoUnion,parts:[${data.splits.val},${data.splits.test}]}"
+    base = [f"checkpoint={checkpoint}", "data=synthetic_tiny", "eval.seq_len=[2,null]"]
+    alone = {}
+    for split in ("val", "test"):
+        for mode in ("within_video", "cross_video"):
+            cfg = compose_config(
+                "evaluate", [*base, f"split={split}", f"eval.negatives={mode}"], tmp_path / split, tiny_home
+            )
+            alone[split, mode] = evaluate.main(cfg)
+    for mode in ("within_video", "cross_video"):
+        overrides = [*base, f"+data.splits.both={union}", "split=both", "eval.by_part=true", f"eval.negatives={mode}"]
+        whole = evaluate.main(compose_config("evaluate", [*overrides, "eval.by_part=false"], tmp_path / "w", tiny_home))
+        found = evaluate.main(compose_config("evaluate", overrides, tmp_path / "parts", tiny_home))
+        labels = {"val": "SyntheticDataset:JPEGImages#1", "test": "SyntheticDataset:JPEGImages#2"}  # one root: numbered
+        assert set(found) == set(whole) | {f"{m} @{label}" for m in whole for label in labels.values()}
+        for method, summary in whole.items():
+            assert found[method]["pr_auc"] == summary["pr_auc"]
+            for split, label in labels.items():
+                assert found[f"{method} @{label}"]["pr_auc"] == pytest.approx(
+                    alone[split, mode][method]["pr_auc"], abs=1e-12
+                )
+        assert json.loads((tmp_path / "parts" / "results.json").read_text())["_meta"]["split"] == "both"

@@ -39,6 +39,11 @@ class Descriptors:
     def cat(cls, parts: list[Descriptors]) -> Descriptors:
         return cls(*(torch.cat([getattr(p, k) for p in parts]) for k in ("desc", "obj", "video", "side")))
 
+    def of_videos(self, videos: Tensor) -> Descriptors:
+        """The rows of the items of these videos (labels ``[V]``): a part of the set, scored alone."""
+        keep = torch.isin(self.video, videos.to(self.video.device))
+        return Descriptors(self.desc[keep], self.obj[keep], self.video[keep], self.side[keep])
+
     def score(self, negatives: str = "within_video") -> dict:
         """The protocol's summary (PR-AUC, best-F1 point, curve) of query against reference items."""
         q, r = self.side == QUERY, self.side == REFERENCE

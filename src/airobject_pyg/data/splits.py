@@ -150,6 +150,21 @@ class VideoUnion:
             raise DatasetError(f"VideoUnion: no part holds video {name!r} (parts: {roots})")
         return self._owner[name].load(name)
 
+    def part_labels(self) -> list[str]:
+        """A name for each part (results by part, ``eval.by_part``): its reader's class and its root's folder,
+        e.g. ``MotsDataset:mots_0005``; a name two parts would share is numbered (``...#1``, ``...#2``)."""
+        labels = [f"{type(part).__name__}:{Path(part.root).name}" for part in self.parts]
+        return [
+            f"{label}#{labels[:i].count(label) + 1}" if labels.count(label) > 1 else label
+            for i, label in enumerate(labels)
+        ]
+
+    def part_of(self, name: str) -> int:
+        """The index of the part that holds a video."""
+        if name not in self._owner:
+            raise DatasetError(f"VideoUnion: no part holds video {name!r}")
+        return next(i for i, part in enumerate(self.parts) if part is self._owner[name])
+
     def fingerprint(self, name: str) -> str | None:
         """The fingerprint of a video by the part that holds it (None where that part has none)."""
         if name not in self._owner:

@@ -4,6 +4,9 @@ negatives: within_video
 # Frames per descriptor: null = one descriptor per half; a list runs the sequence-length ablation (paper Table 3),
 # e.g. [1, 2, 4, 8, 16, null].
 seq_len: null
+# Score each part of a split read as a VideoUnion alone too (`<method> @<part>`), e.g. data=real_mix split=val: its
+# DAVIS objects, COCO views and pedestrians.
+by_part: false
 # The local feature matching baseline (mutual nearest neighbours, inlier ratio as the score).
 local_matching: false
 batch_size: 32
