@@ -43,7 +43,8 @@ def keypoint_counts(cache: Path | None, rng: np.random.Generator) -> np.ndarray:
 def models() -> dict[str, tuple]:
     """Per topology: (train config, frame model), from conf/ablate.yaml's recipe and complete_graph variant."""
     ablate = compose_app("ablate", [])
-    overrides = {"delaunay": list(ablate.recipe), "complete": [*ablate.recipe, *ablate.variants.complete_graph.overrides]}
+    complete = ablate.variants.complete_graph.overrides
+    overrides = {"delaunay": list(ablate.recipe), "complete": [*ablate.recipe, *complete]}
     out = {}
     for name, extra in overrides.items():
         cfg = compose_app("train", extra)
@@ -75,7 +76,8 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     rng = np.random.default_rng(args.seed)
     counts = keypoint_counts(args.cache, rng)
     built = models()
-    times: dict[str, dict[str, list[float]]] = {name: {"edges": [], "build": [], "eval": [], "train": []} for name in built}
+    keys = ("edges", "build", "eval", "train")
+    times: dict[str, dict[str, list[float]]] = {name: {key: [] for key in keys} for name in built}
     for _ in range(args.batches):
         sizes = rng.choice(counts, args.batch_size)
         for name, (cfg, model) in built.items():

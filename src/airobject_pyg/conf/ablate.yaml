@@ -88,7 +88,7 @@ variants:
   # the Delaunay run's stage 0 where it has one; the recipe has none), with the graph attention computed densely
   # (gat_complete: the same layer, without GATConv's per-edge messages). Its own names for its 2D and 3D rows.
   # Trained in full, as the recipe: real objects average 83 keypoints (95% under 240), where a frame costs the same
-  # as on Delaunay edges (benchmarks/encode.py --graph complete).
+  # as on Delaunay edges (python benchmarks/topology.py, side by side).
   complete_graph:
     frame: stage0
     overrides:
