@@ -136,6 +136,7 @@ def refused_fast(overrides: list[str], tmp_path: Path, error=ConfigError, match:
         ("datamodule.batch_size=1", "datamodule.batch_size must be an integer >= 2"),
         ("eval.seq_len=[1,0]", "eval.seq_len must be null, an integer >= 1"),
         ("stage1.monitor=best", "stage1.monitor must be frame or mean, got 'best'"),
+        ("eval.by_part=yes", "eval.by_part must be true or false, got 'yes'"),
     ],
 )
 def test_bad_values_are_refused_before_any_work(override, match, tmp_path):

@@ -148,6 +148,8 @@ def _check_eval(cfg: DictConfig) -> None:
             raise ConfigError(f"eval.seq_len must be null, an integer >= 1 or a list of those, got {value!r}")
     _positive(cfg, "datamodule.eval_seq_len", optional=True)
     _positive(cfg, "datamodule.min_keypoints")
+    if OmegaConf.select(cfg, "eval.by_part") is not None:  # absent from the configs of older checkpoints
+        _flag(cfg, "eval.by_part")
 
 
 def _check_monitor(cfg: DictConfig) -> None:
