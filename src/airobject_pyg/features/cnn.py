@@ -15,6 +15,12 @@ Two uses (`airobject_pyg.features.semantic`, `airobject_pyg.features.crops`):
 
 Convolutions pad dynamically ("SAME", as TensorFlow), so any input size works; a map at stride ``s`` of an
 ``H x W`` image is ``ceil(H / s) x ceil(W / s)``.
+
+The network is frozen, so it is prepared for inference once (`fuse_for_inference`): each BatchNorm folded into the
+convolution before it, the "SAME" padding of the stride-1 convolutions done by the convolution itself instead of on a
+padded copy of its input, and ReLU6 in place. The same function with fewer passes over memory (about 1.5x faster
+on this CPU, `benchmarks/cnn.py`); its outputs equal the unfused network's to float rounding (tested), so the
+feature caches built before stay valid.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 SEMANTIC_EXTRA = 'pip install -e ".[semantic]"'
@@ -72,6 +79,96 @@ def bgr_to_input(images: Sequence[np.ndarray], device: torch.device | str = "cpu
     return ((x - mean) / std).contiguous(memory_format=torch.channels_last)
 
 
+class SameConv2d(nn.Module):
+    """A convolution with TensorFlow's "SAME" padding and a bias.
+
+    "SAME" pads ``p`` in total along a dimension, ``p // 2`` before and the rest after. Where ``p`` is even (every
+    convolution of stride 1) the convolution pads by itself, without writing a padded copy of its input; an odd
+    ``p`` (some strided ones) pads a copy first.
+
+    Args:
+        weight: ``[C_out, C_in / groups, k, k]``.
+        bias: ``[C_out]``.
+        stride: The convolution's stride (one value per dimension).
+        dilation: Its dilation (one value per dimension).
+        groups: Its groups.
+    """
+
+    def __init__(self, weight: Tensor, bias: Tensor, stride: Sequence[int], dilation: Sequence[int], groups: int):
+        super().__init__()
+        self.register_buffer("weight", weight.detach().clone())
+        self.register_buffer("bias", bias.detach().clone())
+        self.stride, self.dilation, self.groups = tuple(stride), tuple(dilation), groups
+
+    def forward(self, x: Tensor) -> Tensor:
+        totals = [
+            max((-(-n // s) - 1) * s + (k - 1) * d + 1 - n, 0)
+            for n, k, s, d in zip(x.shape[-2:], self.weight.shape[-2:], self.stride, self.dilation)
+        ]
+        if all(p % 2 == 0 for p in totals):
+            return F.conv2d(
+                x, self.weight, self.bias, self.stride, (totals[0] // 2, totals[1] // 2), self.dilation, self.groups
+            )
+        (ph, pw) = totals
+        x = F.pad(x, [pw // 2, pw - pw // 2, ph // 2, ph - ph // 2])
+        return F.conv2d(x, self.weight, self.bias, self.stride, 0, self.dilation, self.groups)
+
+
+def _fold(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> SameConv2d:
+    """A convolution followed by an eval-mode BatchNorm as one convolution with a bias."""
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    bias = bn.bias - bn.running_mean * scale
+    if conv.bias is not None:
+        bias = bias + conv.bias * scale
+    weight = (conv.weight * scale.view(-1, 1, 1, 1)).contiguous(memory_format=torch.channels_last)
+    return SameConv2d(weight, bias, conv.stride, conv.dilation, conv.groups)
+
+
+@torch.no_grad()
+def fuse_for_inference(net: nn.Module) -> nn.Module:
+    """An ``efficientnet_lite_pytorch.EfficientNet`` prepared for frozen inference, in place (module docstring).
+
+    Every convolution is followed by its BatchNorm in this network (stem, each block's expansion, depthwise and
+    projection, head): each pair becomes a `SameConv2d` and an identity. ReLU6 runs in place, since its input is
+    always a convolution's fresh output.
+    """
+    net._conv_stem, net._bn0 = _fold(net._conv_stem, net._bn0), nn.Identity()
+    net._conv_head, net._bn1 = _fold(net._conv_head, net._bn1), nn.Identity()
+    for block in net._blocks:
+        if block._block_args.expand_ratio != 1:
+            block._expand_conv, block._bn0 = _fold(block._expand_conv, block._bn0), nn.Identity()
+        block._depthwise_conv, block._bn1 = _fold(block._depthwise_conv, block._bn1), nn.Identity()
+        block._project_conv, block._bn2 = _fold(block._project_conv, block._bn2), nn.Identity()
+    for module in net.modules():
+        if isinstance(module, nn.ReLU6):
+            module.inplace = True
+    return net
+
+
+def load_network(variant: str, weights: Path) -> nn.Module:
+    """``efficientnet_lite_pytorch``'s network of a variant with these weights, as the package builds it (unfused,
+    eval mode); ``input_size`` set to the resolution the variant was trained at.
+
+    Raises:
+        ImportError: The package is missing (the message names it and the extra).
+        ValueError: The weights do not fit the variant.
+    """
+    try:
+        from efficientnet_lite_pytorch import EfficientNet
+    except ImportError as error:
+        raise _missing("efficientnet-lite-pytorch", error) from error
+    # image_size=None: dynamic "SAME" padding, right for every input size (the static one is for input_size).
+    net = EfficientNet.from_name(variant, image_size=None)
+    result = net.load_state_dict(torch.load(weights, map_location="cpu", weights_only=True), strict=False)
+    if result.missing_keys or result.unexpected_keys:
+        raise ValueError(
+            f"{weights} does not fit {variant}: missing {result.missing_keys[:3]}, unexpected "
+            f"{result.unexpected_keys[:3]}"
+        )
+    net.input_size = EfficientNet.get_image_size(variant)
+    return net.eval()
+
+
 class EfficientNetLite(nn.Module):
     """A frozen, pretrained EfficientNet-Lite in eval mode.
 
@@ -95,32 +192,20 @@ class EfficientNetLite(nn.Module):
         super().__init__()
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS} (the ones with weights in a wheel), got {variant!r}")
-        try:
-            from efficientnet_lite_pytorch import EfficientNet
-        except ImportError as error:
-            raise _missing("efficientnet-lite-pytorch", error) from error
         self.variant = variant
         self.weights = Path(weights) if weights is not None else wheel_weights(variant)
         if not self.weights.is_file():
             raise FileNotFoundError(f"EfficientNet-Lite weights {self.weights}: no such file")
         self.weights_sha1 = hashlib.sha1(self.weights.read_bytes()).hexdigest()
-        self.input_size = EfficientNet.get_image_size(variant)
-        # image_size=None: dynamic "SAME" padding, right for every input size (the static one is for input_size).
-        net = EfficientNet.from_name(variant, image_size=None)
-        state = torch.load(self.weights, map_location="cpu", weights_only=True)
-        result = net.load_state_dict(state, strict=False)
-        if result.missing_keys or result.unexpected_keys:
-            raise ValueError(
-                f"{self.weights} does not fit {variant}: missing {result.missing_keys[:3]}, unexpected "
-                f"{result.unexpected_keys[:3]}"
-            )
-        self.net = net.to(memory_format=torch.channels_last)
+        net = load_network(variant, self.weights)
+        self.input_size = net.input_size
+        self.net = fuse_for_inference(net).to(memory_format=torch.channels_last)
         self.device = torch.device(device)
         self.to(self.device).eval().requires_grad_(False)
         with torch.no_grad():
             probe = self.feature_maps(torch.zeros(1, 3, 64, 64, device=self.device), STRIDES)
         self.channels = {s: int(m.shape[1]) for s, m in probe.items()}
-        self.embed_dim = int(self.net._conv_head.out_channels)
+        self.embed_dim = int(self.net._conv_head.weight.shape[0])
 
     def settings(self) -> dict:
         """What changes the outputs (part of every cache key built on this network)."""
