@@ -4,6 +4,8 @@ evaluations at every sequence length, and the report's tables over two seeds."""
 from __future__ import annotations
 
 import copy
+import ctypes.util
+import gc
 import json
 import re
 import statistics
@@ -26,6 +28,7 @@ from airobject_pyg.pipeline import (
     make_datamodule,
     train_and_evaluate,
 )
+from airobject_pyg.pipeline.ablation import release_memory, resident_bytes
 
 SEEDS = [0, 1]
 SEQ_LEN = [1, 2, None]
@@ -444,3 +447,16 @@ def test_a_sweep_of_variants_with_their_own_frame_model_needs_no_base_run(tmp_pa
     assert len(folders) == 4 and all((f / "results.json").is_file() for f in folders)
     assert {results(f)[1]["variant"] for f in folders} == {"complete_graph", "seqnet"}
     assert (tmp_path / "sweep" / "complete_graph" / "seed3" / "checkpoints" / "stage1").is_dir()  # its own stage 1
+
+
+def test_release_memory_returns_the_freed_heap_to_the_system():
+    """What a finished run leaves: small blocks freed with a few still alive keep the heap's pages resident until
+    the allocator is asked to return them (the 20 GB a sweep carried into its next seed)."""
+    if resident_bytes() is None or ctypes.util.find_library("c") is None:
+        pytest.skip("needs /proc/self/statm and glibc")
+    blocks = [torch.ones(1000 + (i % 7) * 100) for i in range(100_000)]  # about 0.5 GB of small heap blocks
+    alive = blocks[::1000]
+    del blocks
+    gc.collect()
+    before, after = release_memory()
+    assert len(alive) == 100 and before - after > 0.25e9

@@ -15,8 +15,11 @@ seed and the checkpoint. A run whose evaluations are all written is skipped, a t
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import logging
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -161,6 +164,35 @@ def evaluate_run(cfg: DictConfig, checkpoint: Path, run: Path, variant: str, see
             write_evaluation(eval_cfg, found, folders[mode], mode, split, meta=meta, plot=False)  # report plots them
 
 
+def resident_bytes() -> int | None:
+    """This process's resident memory (Linux ``/proc/self/statm``), or None where it cannot be read."""
+    try:
+        with open("/proc/self/statm") as handle:
+            return int(handle.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def release_memory() -> tuple[int | None, int | None]:
+    """Frees what the finished run left: Python's garbage, then the C heap's free pages back to the system.
+
+    A run's tensors are freed when it ends, but glibc's allocator keeps the freed pages of its heaps: a sweep that
+    went on to the next seed still held a complete-graph run's 20 GB, and the next run's peak came on top of it.
+    ``malloc_trim(0)`` returns every free page of every heap (glibc only; elsewhere nothing more is done).
+
+    Returns:
+        The resident bytes before and after (`resident_bytes`).
+    """
+    before = resident_bytes()
+    gc.collect()
+    libc = ctypes.util.find_library("c")
+    if libc is not None:
+        trim = getattr(ctypes.CDLL(libc), "malloc_trim", None)
+        if trim is not None:
+            trim(0)
+    return before, resident_bytes()
+
+
 def run_variant(
     cfg: DictConfig, name: str, seed: int, index: int, frame: FrameCheckpoints | None
 ) -> tuple[Path, FrameCheckpoints | None]:
@@ -197,7 +229,11 @@ def run_variant(
     checkpoint = kept_checkpoint(source, evaluated_stage(source))
     log.info("%s seed %d: evaluating %s", name, seed, checkpoint)
     evaluate_run(cfg, checkpoint, run, name, seed)
-    gc.collect()
+    before, after = release_memory()
+    if before is not None and after is not None:
+        log.info(
+            "%s seed %d done: resident memory %.1f GB, %.1f GB once released", name, seed, before / 1e9, after / 1e9
+        )
     return run, frame
 
 
