@@ -373,6 +373,19 @@ def test_bf16_reaches_the_frame_model(checkpoint, tmp_path, tiny_home):
     assert [enabled for enabled, _ in seen] == [False, True] and seen[1][1] == torch.bfloat16
 
 
+def test_a_graph_choice_reaches_a_checkpoints_tracker(checkpoint, tmp_path, tiny_home):
+    """``graph=complete`` with a checkpoint builds complete graphs (it was read only without one); without a choice
+    the checkpoint's own graph (Delaunay)."""
+    topologies = {}
+    for extra in ([], ["graph=complete"]):
+        overrides = [f"checkpoint={checkpoint}", "video=x", "masks=y", *extra]
+        tracker = make_tracker(compose_config("track", overrides, tmp_path / "o", tiny_home))
+        topologies[tuple(extra)] = tracker.builder.topology
+        observed = tracker.observe(cv2.cvtColor(textured(0), cv2.COLOR_BGR2GRAY), list(boxes(2).values()))
+        assert all(o is not None for o in observed)
+    assert topologies == {(): "delaunay", ("graph=complete",): "complete"}
+
+
 # --- 3. natural frame order ---------------------------------------------------------------------------------------
 
 

@@ -6,7 +6,7 @@ defaults:
   - _self_
   - tracker: default
   # Without a checkpoint, the untrained methods (floor, crop, crop_masked) read these (e.g. features=semantic);
-  # with one, a choice here replaces the checkpoint's after a width check.
+  # with one, a choice here replaces the checkpoint's (the features after a width check).
   - features: null
   - graph: null
   - paths: default

@@ -45,6 +45,7 @@ def load_model(
     device: str = "cpu",
     bf16: bool = False,
     features: Any = None,
+    graph: Any = None,
 ) -> TrackingModel:
     """A checkpoint (stage 2, or stage 1 for the single-frame methods) for tracking: its describer for ``method``
     (`airobject_pyg.pipeline.load_describer`: the fast inference copy of the frame model, on ``device``, under bf16
@@ -57,8 +58,9 @@ def load_model(
         device: Where the networks run.
         bf16: Run the frame model under bf16 autocast (`StreamingDescriber`).
         features: A features config to use instead of the checkpoint's (checked to be of its width).
+        graph: A graph config to use instead of the checkpoint's.
     """
-    loaded = load_describer(checkpoint, method, device=device, bf16=bf16, window=window, features=features)
+    loaded = load_describer(checkpoint, method, device=device, bf16=bf16, window=window, features=features, graph=graph)
     backend, crops = make_features(loaded.features)
     return TrackingModel(loaded.describer, backend, instantiate(loaded.graph), crops)
 
@@ -104,7 +106,7 @@ def tracking_model(cfg: DictConfig) -> TrackingModel | None:
         return None
     features = cfg.get("features")
     if cfg.checkpoint:
-        model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16, features)
+        model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16, features, cfg.get("graph"))
         check_crops(cfg.method, model.crops, f"checkpoint={cfg.checkpoint}'s features")
         return model
     if cfg.method in MODEL_METHODS:
