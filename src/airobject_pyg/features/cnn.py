@@ -18,7 +18,7 @@ Convolutions pad dynamically ("SAME", as TensorFlow), so any input size works; a
 
 The network is frozen, so it is prepared for inference once (`fuse_for_inference`): each BatchNorm folded into the
 convolution before it, the "SAME" padding of the stride-1 convolutions done by the convolution itself instead of on a
-padded copy of its input, and ReLU6 in place. The same function with fewer passes over memory (about 1.5x faster
+padded copy of its input, and ReLU6 in place. The same function with fewer passes over memory (about 1.6x faster
 on this CPU, `benchmarks/cnn.py`); its outputs equal the unfused network's to float rounding (tested), so the
 feature caches built before stay valid.
 """
