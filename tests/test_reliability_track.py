@@ -717,6 +717,53 @@ def test_track_eval_prints_its_table_before_it_writes_and_refuses_an_earlier_run
     assert "the table above could not be written" in caplog.text
 
 
+def test_an_interrupted_track_eval_goes_on_from_its_last_finished_row(
+    checkpoint, tmp_path, tiny_home, monkeypatch, capsys
+):
+    """Killed during the second checkpoint of `temporal`: the rerun scores only that checkpoint, and the table is
+    the one of an uninterrupted run. Other settings, or an unreadable partial file, are refused before any video."""
+    scores = {"HOTA": 50.0, "AssA": 40.0, "DetA": 60.0, "IDF1": 55.0, "identities": 3, "objects": 2}
+    monkeypatch.setattr(track_eval, "evaluate_tracker", lambda *a, **k: dict(scores))
+    val = davis_layout(tmp_path / "val", videos=("a",), frames=4, objects=1)
+    ckpts = f"checkpoint=[{checkpoint},{checkpoint}]"
+    loaded = []
+
+    def killed_at_the_second(*args, **kwargs):
+        loaded.append(args[0])
+        if len(loaded) == 2:
+            raise KeyboardInterrupt
+        return load_model(*args, **kwargs)
+
+    monkeypatch.setattr(track_eval, "load_model", killed_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpts))
+    run = tmp_path / "run"
+    kept = json.loads((run / track_eval.PARTIAL).read_text())
+    assert not (run / "tracking.json").exists()
+    assert list(kept["methods"]) == ["iou"] and [s["checkpoint"] for s in kept["seeds"]["temporal"]] == [
+        str(checkpoint)
+    ]
+
+    with pytest.raises(ConfigError, match=r"interrupted run with other settings \(segments differ\)"):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpts, "segments=2"))
+    chosen, choose = [], track_eval.choose
+    monkeypatch.setattr(track_eval, "choose", lambda *a: chosen.append(a) or choose(*a))
+    monkeypatch.setattr(track_eval, "load_model", lambda *a, **k: loaded.append(a[0]) or load_model(*a, **k))
+    results = track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpts))
+    assert len(loaded) == 3 and len(chosen) == 1  # iou kept, the first checkpoint kept, the second scored
+    assert [s["checkpoint"] for s in results["methods"]["temporal"]["seeds"]] == [str(checkpoint)] * 2
+    assert json.loads((run / "tracking.json").read_text())["methods"] == json.loads(json.dumps(results["methods"]))
+    assert not (run / track_eval.PARTIAL).exists()
+    assert "| temporal | val | 50.0 ± 0.0 | 40.0 ± 0.0 | 55.0 ± 0.0 | 3, 3 / 2 |" in capsys.readouterr().out
+
+    (run / "tracking.json").unlink()
+    (run / track_eval.PARTIAL).write_text('{"settings": ')
+    with pytest.raises(ConfigError, match=r"tracking\.partial\.json \(an interrupted run's rows\) cannot be read"):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpts))
+    track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpts, "overwrite=true"))  # starts over
+    assert len(loaded) == 5 and not (run / track_eval.PARTIAL).exists()
+
+
 # --- 5. one convention ----------------------------------------------------------------------------------------------
 
 

@@ -62,7 +62,8 @@ window: 16
 min_keypoints: 3
 device: cpu
 bf16: false
-# A run directory that holds a tracking.json is refused; true replaces it.
+# A run directory that holds a tracking.json is refused; true replaces it. A tracking.partial.json (the rows of an
+# interrupted run) is gone on from with the same settings; true starts over.
 overwrite: false
 print_config: false
 
