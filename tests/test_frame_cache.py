@@ -1,5 +1,6 @@
 """Stage 2 from cached stage-1 features equals stage 2 through the frozen encoder: outputs, loss and gradients; so do
-the evaluation descriptors read from a frame cache, at every sequence length; the cache on disk is keyed by content."""
+the evaluation descriptors read from a frame cache, at every sequence length; the cache on disk is keyed by content.
+The encoders that read every node read a node cache: exactly equal in float32, to float16 rounding as stored."""
 
 from __future__ import annotations
 
@@ -12,7 +13,15 @@ from hydra.utils import instantiate
 from torch_geometric.data import Data
 from torch_geometric.utils import scatter
 
-from airobject_pyg.lightning.frame_cache import FrameFeatureCache, cached_describer, module_digest, tracks_digest
+from airobject_pyg.lightning import frame_cache
+from airobject_pyg.lightning.frame_cache import (
+    FrameFeatureCache,
+    NodeFeatureCache,
+    cached_describer,
+    frame_outputs,
+    module_digest,
+    tracks_digest,
+)
 from airobject_pyg.lightning.modules import SequenceModule
 from airobject_pyg.nn.losses import matching_loss
 from airobject_pyg.nn.node_features import NodeFeatures
@@ -109,14 +118,65 @@ def test_from_frame_sums_equals_forward_with_its_gradients(encoder):
         torch.testing.assert_close(a, b)
 
 
-def test_encoders_that_cannot_pool_per_frame_refuse_the_cache(tmp_path, tiny_home):
+NODE_READERS = ["attention_tcn", "gat", "unique_features"]
+"""The temporal encoders that read every node (no per-frame statistics): they read a `NodeFeatureCache`."""
+
+# float16 storage of the node features: descriptors within this of the frame model's (unit rows).
+FP16 = {"atol": 5e-3, "rtol": 0.0}
+EXACT = {"atol": 1e-6, "rtol": 1e-5}
+
+
+@pytest.mark.parametrize("temporal", NODE_READERS)
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float16])
+def test_stage2_of_an_encoder_that_reads_every_node_from_its_node_cache(
+    temporal, dtype, tmp_path, tiny_home, monkeypatch
+):
+    monkeypatch.setattr(frame_cache, "NODE_DTYPE", dtype)
     cfg = compose_config(
-        "train", ["data=synthetic_tiny", "model/temporal=attention_tcn", *SMALL_MODEL], tmp_path, tiny_home
+        "train", ["data=synthetic_tiny", f"model/temporal={temporal}", *SMALL_MODEL], tmp_path, tiny_home
     )
-    with pytest.raises(ValueError, match="cached_features needs a temporal encoder"):
-        SequenceModule(
-            frame_model=resolved(cfg.model.frame_model), temporal=resolved(cfg.model.temporal), cached_features=True
-        )
+    dm = make_datamodule(cfg)
+    dm.prepare_data()
+    dm = dm.sampling("sequences")
+    torch.manual_seed(0)
+    module = instantiate(cfg.stage2.module, cached_features=True)
+    module.train()
+    module.frame_cache = frame_outputs(module.frame_model, module.temporal, dm.load_tracks("train"), None)
+    assert isinstance(module.frame_cache, NodeFeatureCache)
+    assert (module.frame_cache.x_l is not None) == (temporal != "attention_tcn")  # x_l only where it is read
+    assert module.frame_cache.x_s.dtype == dtype
+    tolerance = EXACT if dtype == torch.float32 else FP16
+    for batch in list(dm.train_dataloader())[:3]:
+        out = module.frame_model(batch)
+        nodes, descriptors = module.frame_cache.outputs(batch.frame_key)
+        # The batch's nodes, frame by frame in its order, each frame's in its graph's order.
+        torch.testing.assert_close(nodes.x_s, out.nodes.x_s, **tolerance)
+        if temporal != "attention_tcn":
+            torch.testing.assert_close(nodes.x_l, out.nodes.x_l, **tolerance)
+        torch.testing.assert_close(descriptors, out.descriptors, **EXACT)
+        cached, direct = module.cached_forward(batch), module(batch)
+        torch.testing.assert_close(cached, direct, **tolerance)
+        # The same gradients of the temporal encoder's weights (float32 rows: equal; float16: close).
+        grads = []
+        for desc in (module.cached_forward(batch), module(batch)):
+            loss = matching_loss(desc, batch.obj, margin=0.2, reduction="sum", hardest_negative=False)
+            params = [p for p in module.temporal.parameters() if p.requires_grad]
+            grads.append(torch.autograd.grad(loss, params, allow_unused=True))
+        for a, b in zip(*grads):
+            if a is not None or b is not None:
+                torch.testing.assert_close(
+                    a, b, atol=10 * tolerance["atol"], rtol=0.05 if dtype == torch.float16 else 1e-4
+                )
+
+
+def test_node_cache_rows_are_a_known_gather():
+    """Frames of 2, 0 and 3 nodes; rows [2, 0, 2]: the nodes of frame 2, then 0, then 2 again."""
+    x_s = torch.arange(10.0).reshape(5, 2)
+    cache = NodeFeatureCache(x_s, None, torch.tensor([0, 2, 2, 5]), torch.eye(3))
+    nodes, descriptors = cache.outputs(torch.tensor([2, 0, 2]))
+    assert nodes.x_s.tolist() == [[4, 5], [6, 7], [8, 9], [0, 1], [2, 3], [4, 5], [6, 7], [8, 9]]
+    assert nodes.x_l is None and descriptors.tolist() == [[0, 0, 1], [1, 0, 0], [0, 0, 1]]
+    assert cache.outputs(torch.tensor([1]))[0].x_s.shape == (0, 2) and len(cache) == 3
 
 
 def test_the_cache_needs_a_frozen_frame_model(tmp_path, tiny_home):
@@ -142,33 +202,39 @@ def describers(cfg, tracks, cache_dir):
         ["model/temporal=slp", *SMALL_MODEL],
         ["model=seqnet"],
         ["model/temporal=concat_slp_seqnet", *SMALL_MODEL],
+        *[[f"model/temporal={t}", *SMALL_MODEL] for t in NODE_READERS],
     ],
 )
 def test_the_cached_describer_equals_the_frame_model_at_every_sequence_length(model, tmp_path, tiny_home):
+    reads_nodes = any(f"model/temporal={t}" in model for t in NODE_READERS)
+    tolerance = FP16 if reads_nodes else {"atol": 1e-5, "rtol": 1e-4}
     cfg = compose_config("train", ["data=synthetic_tiny", *model], tmp_path, tiny_home)
     dm = make_datamodule(cfg)
     dm.prepare_data()
     direct, cached = describers(cfg, dm.load_tracks("val"), tmp_path / "frames")
     assert cached.frame_cache is not None and direct.frame_cache is None
+    assert isinstance(cached.frame_cache, NodeFeatureCache) == reads_nodes
     for seq_len in (1, 2, None):
         expected = direct.run(dm.eval_dataloader("val", seq_len))
         found = cached.run(dm.eval_dataloader("val", seq_len))
         assert set(found) == set(expected) and len(expected) >= 3  # frame, floor, temporal (and mean)
         for name, d in expected.items():
-            torch.testing.assert_close(found[name].desc, d.desc, atol=1e-5, rtol=1e-4, msg=f"{name} at {seq_len}")
+            torch.testing.assert_close(found[name].desc, d.desc, **tolerance, msg=f"{name} at {seq_len}")
             for key in ("obj", "video", "side"):
                 assert torch.equal(getattr(found[name], key), getattr(d, key))
 
 
-def test_an_encoder_that_reads_every_node_keeps_the_frame_model(tmp_path, tiny_home):
+def test_an_encoder_that_reads_every_node_refuses_per_frame_statistics(tmp_path, tiny_home):
     cfg = compose_config(
         "train", ["data=synthetic_tiny", *SMALL_MODEL, "model/temporal=attention_tcn"], tmp_path, tiny_home
     )
     dm = make_datamodule(cfg)
     dm.prepare_data()
     direct, cached = describers(cfg, dm.load_tracks("val"), tmp_path / "frames")
-    assert cached is direct and not list(tmp_path.glob("frames/*"))
-    with pytest.raises(ValueError, match="reads every node"):
+    assert isinstance(cached.frame_cache, NodeFeatureCache) and [p.name for p in tmp_path.glob("frames/*")] == [
+        f"{module_digest(direct.frame_model)}-{tracks_digest(dm.load_tracks('val'))}-fp32-nodes-v1.pt"
+    ]
+    with pytest.raises(ValueError, match="reads every node: its describer needs a NodeFeatureCache"):
         direct.with_frame_cache(FrameFeatureCache(torch.zeros(1, 0), torch.ones(1), torch.zeros(1, 4)))
 
 
@@ -189,6 +255,19 @@ def test_frame_outputs_kept_on_disk_are_read_back_and_keyed_by_weights_and_track
         again = FrameFeatureCache.load_or_build(module.frame_model, tracks, folder)
     for key in ("sums", "counts", "descriptors"):
         assert torch.equal(getattr(again, key), getattr(built, key))
+    nodes = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder, locations=True)
+    with monkeypatch.context() as patch:
+        patch.setattr(NodeFeatureCache, "build", classmethod(lambda *a, **k: pytest.fail("built again")))
+        nodes_again = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder, locations=True)
+        # The file with x_l serves an encoder that reads x_s only.
+        only_x_s = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder)
+    for key in ("x_s", "x_l", "offsets", "descriptors"):
+        assert torch.equal(getattr(nodes_again, key), getattr(nodes, key))
+    assert only_x_s.x_l is None and torch.equal(only_x_s.x_s, nodes.x_s)
+    direct = NodeFeatureCache.build(module.frame_model, tracks, locations=True)
+    assert torch.equal(direct.x_l, nodes.x_l) and torch.equal(direct.offsets, nodes.offsets)
+    for extra in folder.glob("*-nodes-xl-*.pt"):
+        extra.unlink()
     # Other weights, or other frames, are another key.
     weights = {k: v.clone() for k, v in module.frame_model.state_dict().items()}
     with torch.no_grad():

@@ -376,8 +376,11 @@ def test_shape_errors_name_the_argument(name):
     batch, feats, _ = assemble(make_samples(SIZES))
     with pytest.raises(ValueError, match=r"feats\.x_s must be \[N="):
         encoder(NodeFeatures(feats.x_s[:, :-1], feats.x_l), batch)
-    with pytest.raises(ValueError, match=r"feats\.x_l must be \[N="):
-        encoder(NodeFeatures(feats.x_s, feats.x_l[1:]), batch)
+    if encoder.uses_node_locations:  # the temporal GAT, unique features
+        with pytest.raises(ValueError, match=r"feats\.x_l must be \[N="):
+            encoder(NodeFeatures(feats.x_s, feats.x_l[1:]), batch)
+    else:  # x_l is not read: a node cache keeps none for these
+        torch.testing.assert_close(encoder(NodeFeatures(feats.x_s, None), batch), encoder(feats, batch))
     with pytest.raises(ValueError, match="batch has no 'batch'"):
         encoder(feats, make_sequence([Data(x=torch.zeros(2, 1), pos=torch.zeros(2, 2), edge_index=ring(2))], 0, 0))
 

@@ -121,11 +121,12 @@ class Describer:
         bf16: Run the encoders under bf16 autocast (CPU AMX / GPU).
         floor_name: Results name of the untrained floor (`mean_descriptor`), reported beside every model so that a
             reader sees what training adds; ``None`` to skip (the crop floors, `CROP_FLOOR_NAMES`, too).
-        frame_cache: The frame model's outputs for every frame of the items' tracks
-            (`airobject_pyg.lightning.frame_cache.FrameFeatureCache`, rows by the batch's ``frame_key``), read
-            instead of running the frame model; only where `reads_frame_stats`. The same descriptors (the frame
-            model in eval mode gives a frame the same outputs whatever else is in its batch), one frame-model pass
-            for every sequence length and every validation epoch.
+        frame_cache: The frame model's outputs for every frame of the items' tracks, rows by the batch's
+            ``frame_key``, read instead of running the frame model: per-frame statistics
+            (`airobject_pyg.lightning.frame_cache.FrameFeatureCache`) where `reads_frame_stats`, else every node
+            (`NodeFeatureCache`). The same descriptors (the frame model in eval mode gives a frame the same outputs
+            whatever else is in its batch; node features to float16 rounding), one frame-model pass for every
+            sequence length and every validation epoch.
     """
 
     def __init__(
@@ -141,8 +142,11 @@ class Describer:
     ):
         if temporal is not None and not temporal_name:
             raise ValueError("a temporal encoder needs a temporal_name for the results")
-        if frame_cache is not None and not reads_frame_stats(temporal):
-            raise ValueError(f"{type(temporal).__name__} reads every node: its describer cannot use a frame cache")
+        if frame_cache is not None and hasattr(frame_cache, "stats") and not reads_frame_stats(temporal):
+            raise ValueError(
+                f"{type(temporal).__name__} reads every node: its describer needs a NodeFeatureCache, not per-frame "
+                "statistics"
+            )
         self.frame_cache = frame_cache
         self.frame_model = frame_model
         self.frame_name = frame_name
@@ -180,18 +184,25 @@ class Describer:
         if self.frame_cache is not None:
             if "frame_key" not in batch:
                 raise ValueError("a describer with a frame cache needs items with frame_key (evaluation_items)")
-            stats = self.frame_cache.stats(batch.frame_key.to(self.frame_cache.counts.device))
-            seq_desc = None
-            if self.temporal is not None:
-                seq_desc = self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
-            return stats.descriptors.float(), seq_desc
+            if hasattr(self.frame_cache, "stats"):  # per-frame statistics
+                stats = self.frame_cache.stats(batch.frame_key.to(self.frame_cache.counts.device))
+                seq_desc = None
+                if self.temporal is not None:
+                    seq_desc = self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
+                return stats.descriptors.float(), seq_desc
+            nodes, descriptors = self.frame_cache.outputs(batch.frame_key)
+            with inference_autocast(self.bf16, batch.x.device.type):
+                return descriptors.float(), self._sequence_descriptors(nodes, descriptors, batch)
         with inference_autocast(self.bf16, batch.x.device.type):
             out = self.frame_model(batch)
-            seq_desc = None
-            if self.temporal is not None:
-                fd = out.descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
-                seq_desc = self.temporal(out.nodes, batch, fd)
+            seq_desc = self._sequence_descriptors(out.nodes, out.descriptors, batch)
         return out.descriptors.float(), seq_desc
+
+    def _sequence_descriptors(self, nodes, descriptors: Tensor, batch: Batch) -> Tensor | None:
+        if self.temporal is None:
+            return None
+        fd = descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
+        return self.temporal(nodes, batch, fd)
 
     @torch.no_grad()
     def __call__(self, batch: Batch) -> dict[str, Descriptors]:

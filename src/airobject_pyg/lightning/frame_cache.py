@@ -9,13 +9,19 @@ track, and each stage-2 step gathers its sequences' rows instead of re-running t
 evaluation items of any length (`airobject_pyg.inference.Describer` with a ``frame_cache``): stage 2's validation
 passes and an evaluation's sequence lengths run the frame model once.
 
-`FrameFeatureCache.load_or_build` keeps them on disk, keyed by the content of the frame model (its weights) and of
-the tracks (every tensor of every frame graph), so that the runs over one stage-1 model (the temporal ablations of
-a seed, and their evaluations) compute them once.
+The encoders that read every node (`AttentionTCN`, `TemporalGAT`, `UniqueFeaturesTCN`) get the nodes themselves:
+`NodeFeatureCache` keeps every frame's ``x_s`` (and ``x_l`` for encoders with ``uses_node_locations``) in float16,
+half the memory of float32 (the descriptors from it differ from the model's by float16 rounding, about 1e-3 of
+their scale: tested), so their stage 2 and evaluations run the frame model once too.
+
+`load_or_build` keeps either on disk, keyed by the content of the frame model (its weights) and of the tracks (every
+tensor of every frame graph), so that the runs over one stage-1 model (the temporal ablations of a seed, and their
+evaluations) compute them once.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 from collections.abc import Sequence
@@ -29,6 +35,7 @@ from ..data.tracks import ObjectTrack
 from ..inference import Describer, reads_frame_stats
 from ..io import atomic_write
 from ..nn.encoder import inference_autocast
+from ..nn.node_features import NodeFeatures
 from ..nn.temporal.stats import FrameStats, frame_stats
 from ..sequence import collate, make_sequence
 
@@ -36,6 +43,9 @@ log = logging.getLogger(__name__)
 
 FORMAT = 1
 """Version of the cached file's content; part of its key."""
+
+NODE_DTYPE = torch.float16
+"""How `NodeFeatureCache` stores node features (read back as float32)."""
 
 
 def _update(digest, tensor: Tensor) -> None:
@@ -131,38 +141,157 @@ class FrameFeatureCache:
         device: str = "cpu",
         bf16: bool = False,
     ) -> FrameFeatureCache:
-        """`build`, kept in ``<cache_dir>/<model key>-<tracks key>.pt`` (`module_digest`, `tracks_digest`; written
-        atomically) and read from there when present; ``cache_dir`` None: built, not kept. A file that cannot be read
-        or does not fit the tracks is built again."""
-        if cache_dir is None:
-            return cls.build(frame_model, tracks, device=device, bf16=bf16)
-        key = f"{module_digest(frame_model)}-{tracks_digest(tracks)}-{'bf16' if bf16 else 'fp32'}-v{FORMAT}"
-        path = Path(cache_dir) / f"{key}.pt"
-        frames = sum(len(tr.graphs) for tr in tracks)
-        if path.is_file():
-            try:
-                rows = torch.load(path, map_location="cpu", weights_only=True)
-                found = cls(rows["sums"], rows["counts"], rows["descriptors"])
-                if len(found) == frames:
-                    log.info("frame outputs of %d frames from %s", frames, path)
-                    return found.to(device)
-                log.warning("%s holds %d frames, the tracks %d: built again", path, len(found), frames)
-            except (OSError, RuntimeError, KeyError, EOFError) as err:
-                log.warning("%s cannot be read (%s): built again", path, err)
-        built = cls.build(frame_model, tracks, device=device, bf16=bf16)
-        rows = {"sums": built.sums.cpu(), "counts": built.counts.cpu(), "descriptors": built.descriptors.cpu()}
-        atomic_write(path, lambda f: torch.save(rows, f))
-        log.info("frame outputs of %d frames kept in %s", frames, path)
+        """`build`, kept on disk (`load_or_build`)."""
+        return load_or_build(cls, frame_model, tracks, cache_dir, device, bf16)
+
+
+@dataclass
+class NodeFeatureCache:
+    """Node features of a frozen frame model, every node of every frame of every track, frames in `frame_offsets`
+    order, each frame's nodes in its graph's order: for the temporal encoders that read every node.
+
+    Attributes:
+        x_s: ``[N, D_o]`` structural features (`NODE_DTYPE`).
+        x_l: ``[N, D_o]`` location features (`NODE_DTYPE`), or None when not kept (``locations=False``).
+        offsets: ``[K + 1]`` where each frame's nodes start in ``x_s``; the last is N.
+        descriptors: ``[K, D]`` the frame model's unit descriptor of each frame (float32).
+    """
+
+    x_s: Tensor
+    x_l: Tensor | None
+    offsets: Tensor
+    descriptors: Tensor
+
+    def to(self, device: torch.device | str) -> NodeFeatureCache:
+        x_l = None if self.x_l is None else self.x_l.to(device)
+        return NodeFeatureCache(self.x_s.to(device), x_l, self.offsets.to(device), self.descriptors.to(device))
+
+    def __len__(self) -> int:
+        return int(self.descriptors.size(0))
+
+    def outputs(self, rows: Tensor) -> tuple[NodeFeatures, Tensor]:
+        """The node features (float32, the frames' nodes in ``rows`` order, as a batch of those frames holds them)
+        and the descriptors of some frames (``rows``: their indices, e.g. a batch's ``frame_key``)."""
+        rows = rows.to(self.offsets.device)
+        starts, counts = self.offsets[rows], self.offsets[rows + 1] - self.offsets[rows]
+        first = torch.cumsum(counts, 0) - counts  # where each frame's nodes start in the output
+        index = torch.repeat_interleave(starts - first, counts) + torch.arange(int(counts.sum()), device=rows.device)
+        x_l = None if self.x_l is None else self.x_l[index].float()
+        return NodeFeatures(self.x_s[index].float(), x_l), self.descriptors[rows]
+
+    @classmethod
+    @torch.no_grad()
+    def build(
+        cls,
+        frame_model: nn.Module,
+        tracks: Sequence[ObjectTrack],
+        batch_size: int = 64,
+        device: str = "cpu",
+        bf16: bool = False,
+        locations: bool = False,
+    ) -> NodeFeatureCache:
+        """Run the frozen frame model once over every frame of ``tracks`` (as `FrameFeatureCache.build`), keeping
+        every node's ``x_s`` (and ``x_l`` with ``locations``)."""
+        if frame_model.training:
+            raise ValueError("NodeFeatureCache.build needs the frame model in eval mode (frozen BatchNorm)")
+        graphs = [g for tr in tracks for g in tr.graphs]
+        if not graphs:
+            raise ValueError("NodeFeatureCache.build got no frame")
+        x_s, x_l, descriptors = [], [], []
+        for start in range(0, len(graphs), batch_size):
+            part = graphs[start : start + batch_size]
+            batch = collate([make_sequence([g], obj=0, video=0) for g in part]).to(device)
+            with inference_autocast(bf16, torch.device(device).type):
+                out = frame_model(batch)
+            if out.nodes is None or out.nodes.x_s.size(0) != batch.num_nodes:
+                raise ValueError(
+                    f"NodeFeatureCache needs a frame model with one node feature per keypoint; "
+                    f"{type(frame_model).__name__} gives {None if out.nodes is None else out.nodes.x_s.shape}"
+                )
+            x_s.append(out.nodes.x_s.to(NODE_DTYPE).cpu())
+            if locations:
+                x_l.append(out.nodes.x_l.to(NODE_DTYPE).cpu())
+            descriptors.append(out.descriptors.float().cpu())
+        counts = torch.tensor([g.num_nodes for g in graphs])
+        offsets = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
+        built = cls(torch.cat(x_s), torch.cat(x_l) if locations else None, offsets, torch.cat(descriptors))
+        return built.to(device)
+
+    @classmethod
+    def load_or_build(
+        cls,
+        frame_model: nn.Module,
+        tracks: Sequence[ObjectTrack],
+        cache_dir: str | Path | None,
+        device: str = "cpu",
+        bf16: bool = False,
+        locations: bool = False,
+    ) -> NodeFeatureCache:
+        """`build`, kept on disk (`load_or_build`); a file kept without ``x_l`` serves ``locations=False`` only."""
+        return load_or_build(cls, frame_model, tracks, cache_dir, device, bf16, locations=locations)
+
+
+def load_or_build(cache, frame_model, tracks, cache_dir, device: str = "cpu", bf16: bool = False, **options):
+    """``cache.build(...)`` kept in ``<cache_dir>/<model key>-<tracks key>-<precision>[-nodes[-xl]]-v<FORMAT>.pt``
+    (`module_digest`, `tracks_digest`; written atomically) and read from there when present; ``cache_dir`` None:
+    built, not kept. Node features are read memory-mapped (the pages stay on disk until a batch reads them, and the
+    system may drop them again), and a node file with ``x_l`` also serves an encoder that reads ``x_s`` only. A file
+    that cannot be read or does not fit the tracks is built again."""
+    if cache_dir is None:
+        return cache.build(frame_model, tracks, device=device, bf16=bf16, **options)
+    stem = Path(cache_dir) / f"{module_digest(frame_model)}-{tracks_digest(tracks)}-{'bf16' if bf16 else 'fp32'}"
+    nodes = cache is NodeFeatureCache
+    locations = bool(options.get("locations"))
+    kinds = ["-nodes-xl"] if nodes and locations else ["-nodes", "-nodes-xl"] if nodes else [""]
+    paths = [Path(f"{stem}{kind}-v{FORMAT}.pt") for kind in kinds]
+    frames = sum(len(tr.graphs) for tr in tracks)
+    what = "node features" if nodes else "frame outputs"
+    for path in (p for p in paths if p.is_file()):
+        try:
+            found = _read(cache, path, drop_locations=nodes and not locations)
+            if len(found) == frames:
+                log.info("%s of %d frames from %s", what, frames, path)
+                return found.to(device)
+            log.warning("%s holds %d frames, the tracks %d: built again", path, len(found), frames)
+        except (OSError, RuntimeError, KeyError, EOFError, TypeError) as err:
+            log.warning("%s cannot be read (%s): built again", path, err)
+    built = cache.build(frame_model, tracks, device=device, bf16=bf16, **options)
+    rows = {f.name: getattr(built, f.name) for f in dataclasses.fields(built)}
+    rows = {k: v.cpu() if isinstance(v, Tensor) else v for k, v in rows.items()}
+    atomic_write(paths[0], lambda f, rows=rows: torch.save(rows, f))
+    log.info("%s of %d frames kept in %s", what, frames, paths[0])
+    if not nodes:
         return built
+    del built, rows  # the memory-mapped file in their place
+    return _read(cache, paths[0], drop_locations=False).to(device)
+
+
+def _read(cache, path: Path, drop_locations: bool):
+    found = cache(**torch.load(path, map_location="cpu", weights_only=True, mmap=cache is NodeFeatureCache))
+    return dataclasses.replace(found, x_l=None) if drop_locations else found
 
 
 def cached_describer(
     describer: Describer, tracks: Sequence[ObjectTrack], cache_dir: str | Path | None, device: str = "cpu"
 ) -> Describer:
-    """``describer`` reading its frame model's outputs for ``tracks`` (`FrameFeatureCache.load_or_build`, under its
-    own bf16 setting) instead of running the model for every batch; unchanged when its temporal encoder reads
-    every node (`reads_frame_stats`)."""
-    if not reads_frame_stats(describer.temporal):
-        return describer
-    cache = FrameFeatureCache.load_or_build(describer.frame_model, tracks, cache_dir, device, describer.bf16)
+    """``describer`` reading its frame model's outputs for ``tracks`` (`load_or_build`, under its own bf16 setting)
+    instead of running the model for every batch: per-frame statistics (`FrameFeatureCache`) where its temporal
+    encoder pools per frame (`reads_frame_stats`), else every node (`NodeFeatureCache`)."""
+    cache = frame_outputs(describer.frame_model, describer.temporal, tracks, cache_dir, device, describer.bf16)
     return describer.with_frame_cache(cache)
+
+
+def frame_outputs(
+    frame_model: nn.Module,
+    temporal: nn.Module | None,
+    tracks: Sequence[ObjectTrack],
+    cache_dir: str | Path | None,
+    device: str = "cpu",
+    bf16: bool = False,
+) -> FrameFeatureCache | NodeFeatureCache:
+    """What ``temporal`` needs of the frozen ``frame_model`` for every frame of ``tracks``, computed once (kept on
+    disk): `FrameFeatureCache` for the encoders that pool per frame, `NodeFeatureCache` for the others."""
+    if reads_frame_stats(temporal):
+        return FrameFeatureCache.load_or_build(frame_model, tracks, cache_dir, device, bf16)
+    locations = bool(getattr(temporal, "uses_node_locations", False))
+    return NodeFeatureCache.load_or_build(frame_model, tracks, cache_dir, device, bf16, locations=locations)

@@ -16,7 +16,7 @@ from ..eval.protocol import NEGATIVES, ProtocolMetric
 from ..inference import Describer
 from ..nn.losses import dense_feature_loss, matching_loss, sparse_location_loss
 from ..sequence import frame_to_sequence, total_frames
-from .frame_cache import FrameFeatureCache, cached_describer
+from .frame_cache import FrameFeatureCache, NodeFeatureCache, cached_describer, frame_outputs
 
 
 def negative_groups(train_negatives: str, video: torch.Tensor) -> torch.Tensor | None:
@@ -169,12 +169,13 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         frame_name: Results name of the stage-1 model's single-frame method (reported beside).
         mean_name: Results name of the mean of frame descriptors (the 3D baseline), ``None`` to skip.
         lr, margin, hardest_negative, reduction, negatives, train_negatives, provenance: As for `FrameModule`.
-        cached_features: Train from the frozen frame model's per-frame outputs, computed once for every training
-            frame at the start of fitting (`FrameFeatureCache`; the same loss and gradients, without running the
-            graph encoder at every step), and validate from the outputs for every validation frame, computed once
-            (`validation_describer`). Both are kept on disk for the next run over the same frame model
-            (`FrameFeatureCache.load_or_build`). Only for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline,
-            SeqNet, the concatenation of SLP and SeqNet).
+        cached_features: Train from the frozen frame model's outputs, computed once for every training frame at the
+            start of fitting (the same loss and gradients, without running the graph encoder at every step), and
+            validate from the outputs for every validation frame, computed once (`validation_describer`). Both are
+            kept on disk for the next run over the same frame model (`frame_cache.load_or_build`). Per-frame
+            statistics (`FrameFeatureCache`) for encoders with ``supports_frame_sums`` (TCN, SLP, 3D baseline,
+            SeqNet, the concatenation of SLP and SeqNet); every node's features in float16 (`NodeFeatureCache`) for
+            the others (attention TCN, temporal GAT, unique features).
     """
 
     def __init__(
@@ -200,12 +201,7 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         self.frame_model.requires_grad_(False)
         self.frame_model.eval()
         self.temporal = instantiate(temporal)
-        if cached_features and not getattr(self.temporal, "supports_frame_sums", False):
-            raise ValueError(
-                "cached_features needs a temporal encoder that pools per frame first (TCN, SLP, MeanOfFrames, "
-                f"FrameSeqNet, ConcatSLPSeqNet); {type(self.temporal).__name__} does not"
-            )
-        self.frame_cache: FrameFeatureCache | None = None
+        self.frame_cache: FrameFeatureCache | NodeFeatureCache | None = None
         self._val_describer: tuple[list, Describer] | None = None  # (the val tracks, their describer)
         self.negatives = negatives
         self.main_method = name
@@ -242,8 +238,8 @@ class SequenceModule(_EvalMixin, L.LightningModule):
         if self.hparams.cached_features:
             datamodule = self.trainer.datamodule
             tracks = datamodule.load_tracks("train")
-            self.frame_cache = FrameFeatureCache.load_or_build(
-                self.frame_model, tracks, datamodule.frame_cache_dir, device=self.device
+            self.frame_cache = frame_outputs(
+                self.frame_model, self.temporal, tracks, datamodule.frame_cache_dir, device=self.device
             )
 
     def validation_describer(self) -> Describer:
@@ -267,8 +263,12 @@ class SequenceModule(_EvalMixin, L.LightningModule):
 
     def cached_forward(self, batch) -> torch.Tensor:
         """`forward` from the frame cache: the rows of the batch's frames (``batch.frame_key``)."""
-        stats = self.frame_cache.stats(batch.frame_key)
-        return self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
+        if isinstance(self.frame_cache, FrameFeatureCache):
+            stats = self.frame_cache.stats(batch.frame_key)
+            return self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
+        nodes, descriptors = self.frame_cache.outputs(batch.frame_key)
+        fd = descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
+        return self.temporal(nodes, batch, fd)
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         hp = self.hparams

@@ -58,6 +58,8 @@ class TemporalEncoder(nn.Module):
         uses_frame_descriptors: True when ``forward`` needs ``frame_descriptors`` ``[F, D_o]``, the unit
             descriptors of a frozen stage-1 `FrameHead`, which the caller computes and passes in.
         uses_node_features: False for encoders that never read ``feats`` (it may then be None).
+        uses_node_locations: True for encoders that read ``feats.x_l`` too (temporal GAT, unique features); for the
+            others it may be None (a `NodeFeatureCache` keeps it only for those that read it).
         uses_keypoints: True for encoders that read the keypoint descriptors ``batch.x`` ``[N, D_o]`` (the floor).
         supports_frame_sums: Whether `from_frame_stats` gives this encoder's output (stage 2 from cached per-frame
             outputs).
@@ -72,6 +74,7 @@ class TemporalEncoder(nn.Module):
 
     uses_frame_descriptors: ClassVar[bool] = False
     uses_node_features: ClassVar[bool] = True
+    uses_node_locations: ClassVar[bool] = False
     uses_keypoints: ClassVar[bool] = False
     supports_frame_sums: ClassVar[bool] = False
     streams: ClassVar[bool] = False
@@ -110,6 +113,7 @@ class TemporalEncoder(nn.Module):
         check_batch(batch, owner)
         if self.uses_node_features:
             check_node_tensor(feats.x_s, "feats.x_s", batch, self.d_o, owner)
+        if self.uses_node_locations:
             check_node_tensor(feats.x_l, "feats.x_l", batch, self.d_o, owner)
         if self.uses_keypoints:
             check_node_tensor(batch.x, "batch.x", batch, self.d_o, owner)

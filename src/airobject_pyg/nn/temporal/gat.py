@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -85,6 +86,8 @@ class TemporalGAT(TemporalEncoder):
         - feats.x_s, feats.x_l: ``[N, D_o]``.
         - output: ``[B, D_o]``, unit rows.
     """
+
+    uses_node_locations: ClassVar[bool] = True
 
     def __init__(
         self,

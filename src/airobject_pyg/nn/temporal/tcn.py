@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -120,6 +122,8 @@ class UniqueFeaturesTCN(TemporalEncoder):
         - feats.x_s, feats.x_l: ``[N, D_o]``.
         - output: ``[B, D_o]``, unit rows.
     """
+
+    uses_node_locations: ClassVar[bool] = True
 
     def __init__(self, d_o: int = 2048) -> None:
         super().__init__(d_o, d_o)
