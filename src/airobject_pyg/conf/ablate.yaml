@@ -20,11 +20,14 @@ recipe: [experiment=airobject_real]
 # `overrides` (of the recipe) make the variant; `runs` (one per seed, in seeds order; null for a seed trained here)
 # are finished runs to evaluate instead of training here: run folders with checkpoints/<stage>/ (for the base variant
 # also a run that stopped after stage 1, or a stage-1 .ckpt: its stage 2 is then trained here).
-# cached_features=false for the encoders that read every node (attention, temporal GAT, unique features): they
-# re-run the frozen frame model at every step and every evaluation (about 36 ms a frame on 2 CPU cores: 7 min an
-# epoch over the recipe's 11,305 training frames, 2.5 min a pass over its validation split), so they are shortened
-# to fit the sweep on 2 cores: one stage-2 epoch over a quarter of the training sequences, evaluated on whole halves
-# only (`seq_len`, a variant's own sequence lengths). The pooled encoders read the frame cache and run in full.
+# cached_features=false for the encoders that read every node (attention, temporal GAT, unique features), as the
+# sweep was measured (README, Ablations): they re-run the frozen frame model at every step and validation pass
+# (about 36 ms a frame on 2 CPU cores: 7 min an epoch over the recipe's 11,305 training frames, 2.5 min a pass over
+# its validation split), so they are shortened to fit the sweep on 2 cores: one stage-2 epoch over a quarter of the
+# training sequences, evaluated on whole halves only (`seq_len`, a variant's own sequence lengths). Their
+# evaluations read a node cache of each split (lightning/frame_cache.py, NodeFeatureCache, kept on disk);
+# cached_features=true trains and validates from one as well. The pooled encoders read the frame cache and run in
+# full.
 variants:
   # AirObject as the recipe trains it: the frame-normalised TCN (docs/METHOD.md 5).
   tcn:
