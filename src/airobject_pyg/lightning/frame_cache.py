@@ -113,23 +113,14 @@ class FrameFeatureCache:
         device: str = "cpu",
         bf16: bool = False,
     ) -> FrameFeatureCache:
-        """Run the frozen frame model once over every frame of ``tracks``, ``batch_size`` frames per pass (under bf16
-        autocast with ``bf16``, as `Describer` runs it; the rows are stored in float32)."""
-        if frame_model.training:
-            raise ValueError("FrameFeatureCache.build needs the frame model in eval mode (frozen BatchNorm)")
-        graphs = [g for tr in tracks for g in tr.graphs]
+        """Run the frozen frame model once over every frame of ``tracks`` (`_frame_passes`); the rows are stored in
+        float32."""
         sums, counts, descriptors = [], [], []
-        for start in range(0, len(graphs), batch_size):
-            part = graphs[start : start + batch_size]
-            batch = collate([make_sequence([g], obj=0, video=0) for g in part]).to(device)
-            with inference_autocast(bf16, torch.device(device).type):
-                out = frame_model(batch)
-                stats = frame_stats(batch, out.nodes, out.descriptors)
+        for batch, out in _frame_passes(frame_model, tracks, batch_size, device, bf16, cls.__name__):
+            stats = frame_stats(batch, out.nodes, out.descriptors)
             sums.append(stats.sums.float() if stats.sums is not None else out.descriptors.new_zeros(len(stats), 0))
             counts.append(stats.counts)
             descriptors.append(out.descriptors.float())
-        if not graphs:
-            raise ValueError("FrameFeatureCache.build got no frame")
         return cls(torch.cat(sums), torch.cat(counts), torch.cat(descriptors))
 
     @classmethod
@@ -192,17 +183,8 @@ class NodeFeatureCache:
     ) -> NodeFeatureCache:
         """Run the frozen frame model once over every frame of ``tracks`` (as `FrameFeatureCache.build`), keeping
         every node's ``x_s`` (and ``x_l`` with ``locations``)."""
-        if frame_model.training:
-            raise ValueError("NodeFeatureCache.build needs the frame model in eval mode (frozen BatchNorm)")
-        graphs = [g for tr in tracks for g in tr.graphs]
-        if not graphs:
-            raise ValueError("NodeFeatureCache.build got no frame")
         x_s, x_l, descriptors = [], [], []
-        for start in range(0, len(graphs), batch_size):
-            part = graphs[start : start + batch_size]
-            batch = collate([make_sequence([g], obj=0, video=0) for g in part]).to(device)
-            with inference_autocast(bf16, torch.device(device).type):
-                out = frame_model(batch)
+        for batch, out in _frame_passes(frame_model, tracks, batch_size, device, bf16, cls.__name__):
             if out.nodes is None or out.nodes.x_s.size(0) != batch.num_nodes:
                 raise ValueError(
                     f"NodeFeatureCache needs a frame model with one node feature per keypoint; "
@@ -212,7 +194,7 @@ class NodeFeatureCache:
             if locations:
                 x_l.append(out.nodes.x_l.to(NODE_DTYPE).cpu())
             descriptors.append(out.descriptors.float().cpu())
-        counts = torch.tensor([g.num_nodes for g in graphs])
+        counts = torch.tensor([g.num_nodes for tr in tracks for g in tr.graphs])
         offsets = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
         built = cls(torch.cat(x_s), torch.cat(x_l) if locations else None, offsets, torch.cat(descriptors))
         return built.to(device)
@@ -229,6 +211,23 @@ class NodeFeatureCache:
     ) -> NodeFeatureCache:
         """`build`, kept on disk (`load_or_build`); a file kept without ``x_l`` serves ``locations=False`` only."""
         return load_or_build(cls, frame_model, tracks, cache_dir, device, bf16, locations=locations)
+
+
+def _frame_passes(
+    frame_model: nn.Module, tracks: Sequence[ObjectTrack], batch_size: int, device: str, bf16: bool, owner: str
+):
+    """Every frame of ``tracks`` through the frozen ``frame_model``, ``batch_size`` frames a pass, under bf16
+    autocast with ``bf16`` (as `Describer` runs it): yields each pass's batch and output."""
+    if frame_model.training:
+        raise ValueError(f"{owner}.build needs the frame model in eval mode (frozen BatchNorm)")
+    graphs = [g for tr in tracks for g in tr.graphs]
+    if not graphs:
+        raise ValueError(f"{owner}.build got no frame")
+    for start in range(0, len(graphs), batch_size):
+        part = graphs[start : start + batch_size]
+        batch = collate([make_sequence([g], obj=0, video=0) for g in part]).to(device)
+        with inference_autocast(bf16, torch.device(device).type):
+            yield batch, frame_model(batch)
 
 
 def load_or_build(cache, frame_model, tracks, cache_dir, device: str = "cpu", bf16: bool = False, **options):
