@@ -102,6 +102,13 @@ def reads_frame_stats(temporal: nn.Module | None) -> bool:
     return temporal is None or bool(getattr(temporal, "supports_frame_sums", False))
 
 
+def encode_sequences(temporal: nn.Module, nodes, frame_descriptors: Tensor, batch: Batch) -> Tensor:
+    """``temporal``'s descriptors of a batch from its frames' node features and frame descriptors (passed on only
+    to encoders with ``uses_frame_descriptors``), whether those come from the frame model or from a cache."""
+    fd = frame_descriptors if getattr(temporal, "uses_frame_descriptors", False) else None
+    return temporal(nodes, batch, fd)
+
+
 def frame_labels(batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
     """Object, video and side of every frame of a batch of evaluation items."""
     seq = frame_to_sequence(batch)
@@ -191,18 +198,15 @@ class Describer:
                     seq_desc = self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
                 return stats.descriptors.float(), seq_desc
             nodes, descriptors = self.frame_cache.outputs(batch.frame_key)
+        else:
             with inference_autocast(self.bf16, batch.x.device.type):
-                return descriptors.float(), self._sequence_descriptors(nodes, descriptors, batch)
-        with inference_autocast(self.bf16, batch.x.device.type):
-            out = self.frame_model(batch)
-            seq_desc = self._sequence_descriptors(out.nodes, out.descriptors, batch)
-        return out.descriptors.float(), seq_desc
-
-    def _sequence_descriptors(self, nodes, descriptors: Tensor, batch: Batch) -> Tensor | None:
-        if self.temporal is None:
-            return None
-        fd = descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
-        return self.temporal(nodes, batch, fd)
+                out = self.frame_model(batch)
+            nodes, descriptors = out.nodes, out.descriptors
+        seq_desc = None
+        if self.temporal is not None:
+            with inference_autocast(self.bf16, batch.x.device.type):
+                seq_desc = encode_sequences(self.temporal, nodes, descriptors, batch)
+        return descriptors.float(), seq_desc
 
     @torch.no_grad()
     def __call__(self, batch: Batch) -> dict[str, Descriptors]:

@@ -13,7 +13,7 @@ import torch
 from hydra.utils import instantiate
 
 from ..eval.protocol import NEGATIVES, ProtocolMetric
-from ..inference import Describer
+from ..inference import Describer, encode_sequences
 from ..nn.losses import dense_feature_loss, matching_loss, sparse_location_loss
 from ..sequence import frame_to_sequence, total_frames
 from .frame_cache import FrameFeatureCache, NodeFeatureCache, cached_describer, frame_outputs
@@ -258,17 +258,14 @@ class SequenceModule(_EvalMixin, L.LightningModule):
     def forward(self, batch) -> torch.Tensor:
         with torch.no_grad():
             out = self.frame_model(batch)
-        fd = out.descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
-        return self.temporal(out.nodes, batch, fd)
+        return encode_sequences(self.temporal, out.nodes, out.descriptors, batch)
 
     def cached_forward(self, batch) -> torch.Tensor:
         """`forward` from the frame cache: the rows of the batch's frames (``batch.frame_key``)."""
         if isinstance(self.frame_cache, FrameFeatureCache):
             stats = self.frame_cache.stats(batch.frame_key)
             return self.temporal.from_frame_stats(stats, frame_to_sequence(batch), batch.num_graphs)
-        nodes, descriptors = self.frame_cache.outputs(batch.frame_key)
-        fd = descriptors if getattr(self.temporal, "uses_frame_descriptors", False) else None
-        return self.temporal(nodes, batch, fd)
+        return encode_sequences(self.temporal, *self.frame_cache.outputs(batch.frame_key), batch)
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         hp = self.hparams
