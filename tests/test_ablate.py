@@ -14,7 +14,6 @@ from pathlib import Path
 import pytest
 import torch
 from conftest import SMALL_MODEL, compose_config
-from hydra.utils import get_class
 from omegaconf import OmegaConf, open_dict
 
 from airobject_pyg import ablate, report
@@ -62,8 +61,12 @@ def sweep_config(out: Path, home: Path, given_seed0: Path | None = None):
         cfg.evaluations = EVALUATIONS
         for name, variant in cfg.variants.items():
             variant.overrides = SEQNET_SMALL if name == "seqnet" else [*variant.overrides, *SMALL_MODEL]
-            # The recipe's one batch, not the variant's share of the batches.
-            variant.overrides += ["++trainer.limit_train_batches=1", "++stage1.trainer.limit_train_batches=1"]
+            # The recipe's one epoch of one batch, not the variant's share of them.
+            variant.overrides += [
+                "++trainer.limit_train_batches=1",
+                "++stage1.trainer.limit_train_batches=1",
+                "stage2.max_epochs=1",
+            ]
         if given_seed0 is not None:
             cfg.variants.tcn.runs = [str(given_seed0), None]
     return cfg
@@ -221,11 +224,12 @@ def test_the_report_gives_each_method_its_seed_spread_from_the_results_files(swe
         assert set(table) == methods
         lengths = ("1", "2", "4", "half")
         for method, cells in table.items():
-            # The encoders that read every node are evaluated at their own lengths only: "-" elsewhere.
+            # A variant is evaluated at its own lengths only (the temporal GAT at 4): "-" elsewhere.
             want = [spread(expected[method, n, mode]) if (method, n, mode) in expected else "-" for n in lengths]
             assert cells == [*want, "2"], (method, mode)
         assert table["airobject_gat"][:2] + table["airobject_gat"][3:] == ["-", "-", "-", "2"]
-        assert table["airobject_attention_tcn"][:3] == ["-"] * 3 and table["airobject_slp"][0] != "-"
+        # The other node readers are evaluated at every length, from their node cache.
+        assert table["airobject_attention_tcn"][2] == "-" and "-" not in table["airobject_unique_features"][:2]
         for frame, mean in (
             ("2d_baseline", "3d_baseline"),
             ("2d_baseline_complete_graph", "3d_baseline_complete_graph"),
@@ -327,8 +331,8 @@ def test_the_real_sweeps_variants_compose_on_the_real_recipe(tmp_path, tiny_home
     names = set()
     for name, variant in cfg.variants.items():
         train = compose_config("train", [*cfg.recipe, *variant.overrides], tmp_path, tiny_home)
-        temporal = get_class(train.model.temporal._target_)
-        assert train.stage2.module.cached_features == temporal.supports_frame_sums, name
+        # Every stage 2 from a cache: frame statistics for the pooled encoders, nodes for the others.
+        assert train.stage2.module.cached_features, name
         assert train.features.name == "semantic" and train.data.name == "real_mix"
         names |= {train.model.name, train.model.frame_name, train.model.mean_name}
     temporal = {f"airobject{s}" for s in ("", "_paper_tcn", "_attention_tcn", "_slp", "_gat", "_concat_slp_seqnet")}

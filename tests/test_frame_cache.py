@@ -27,6 +27,7 @@ from airobject_pyg.nn.losses import matching_loss
 from airobject_pyg.nn.node_features import NodeFeatures
 from airobject_pyg.nn.temporal import SLP, TCN, ConcatSLPSeqNet, FrameSeqNet, MeanOfFrames
 from airobject_pyg.pipeline import fit_stage2, make_datamodule, resolved
+from airobject_pyg.pipeline.evaluation import evaluate_negatives
 from airobject_pyg.sequence import collate, frame_to_sequence, make_sequence
 
 
@@ -255,19 +256,29 @@ def test_frame_outputs_kept_on_disk_are_read_back_and_keyed_by_weights_and_track
         again = FrameFeatureCache.load_or_build(module.frame_model, tracks, folder)
     for key in ("sums", "counts", "descriptors"):
         assert torch.equal(getattr(again, key), getattr(built, key))
-    nodes = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder, locations=True)
+    # One node file serves both kinds of node readers, whichever asks first: here one without locations.
+    only_x_s = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder)
     with monkeypatch.context() as patch:
         patch.setattr(NodeFeatureCache, "build", classmethod(lambda *a, **k: pytest.fail("built again")))
+        nodes = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder, locations=True)
         nodes_again = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder, locations=True)
-        # The file with x_l serves an encoder that reads x_s only.
-        only_x_s = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder)
+    assert len(list(folder.glob("*-nodes-*.pt"))) == 1
     for key in ("x_s", "x_l", "offsets", "descriptors"):
         assert torch.equal(getattr(nodes_again, key), getattr(nodes, key))
     assert only_x_s.x_l is None and torch.equal(only_x_s.x_s, nodes.x_s)
-    direct = NodeFeatureCache.build(module.frame_model, tracks, locations=True)
+    direct = NodeFeatureCache.build(module.frame_model, tracks)
     assert torch.equal(direct.x_l, nodes.x_l) and torch.equal(direct.offsets, nodes.offsets)
-    for extra in folder.glob("*-nodes-xl-*.pt"):
-        extra.unlink()
+    # A node file kept without x_l (an earlier version kept it only for the encoders that read it) is built again
+    # for an encoder that reads x_l, not read as a cache without locations.
+    (node_file,) = folder.glob("*-nodes-*.pt")
+    old = node_file.with_suffix(".old")  # written aside, then moved: the caches above map the file's pages
+    torch.save({**torch.load(node_file, weights_only=True), "x_l": None}, old)
+    old.replace(node_file)
+    with caplog.at_level("WARNING"):
+        rebuilt = NodeFeatureCache.load_or_build(module.frame_model, tracks, folder, locations=True)
+    assert "holds no x_l" in caplog.text and torch.equal(rebuilt.x_l, nodes.x_l)
+    caplog.clear()
+    node_file.unlink()
     # Other weights, or other frames, are another key.
     weights = {k: v.clone() for k, v in module.frame_model.state_dict().items()}
     with torch.no_grad():
@@ -318,6 +329,14 @@ def test_stage2_runs_the_frame_model_once_per_split_over_its_validation_passes(t
     assert len(logged) == 2
     direct = module.eval().describer.run(dm.eval_dataloader("val"))
     assert direct[module.main_method].score(module.negatives)["pr_auc"] == pytest.approx(max(logged), abs=1e-5)
+    # The evaluation runs the fused inference copy of the frame model, whose key is its source's: it reads the
+    # validation outputs stage 2 kept instead of running the frame model again.
+    assert module_digest(module.frame_model.for_inference()) == module_digest(module.frame_model)
+    cfg.eval.seq_len = None
+    scores = evaluate_negatives(cfg, dm, module, [module.negatives], split="val")
+    assert sorted(calls) == sorted(frames.values())
+    found = scores[module.negatives][module.main_method]["pr_auc"]
+    assert found == pytest.approx(max(logged), abs=1e-5)
 
 
 def test_validation_with_another_datamodule_reads_that_datamodules_frames(tmp_path, tiny_home):

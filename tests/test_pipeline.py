@@ -56,6 +56,14 @@ def test_experiment_fast_dev_run(experiment, tmp_path, tiny_home):
         assert len(summary["curve"]["precision"]) == 51
 
 
+def test_the_real_recipe_trains_with_the_crop_embedding_as_an_input(tmp_path, tiny_home):
+    # The earlier form of the recipe (README, Real video): each frame's crop embedding enters the encoder's residual.
+    overrides = [*tiny("airobject_real"), "model.encoder.d_crop=1280", "+trainer.fast_dev_run=true"]
+    cfg = compose_config("train", overrides, tmp_path, tiny_home)
+    results = train.main(cfg)
+    assert {cfg.model.name, "baseline_crop_embedding", "baseline_mean_descriptor"} <= set(results)
+
+
 def test_the_real_recipe_trains_netvlad_and_seqnet_the_same_way(tmp_path, tiny_home):
     # The baselines of the real recipe's table: stages 1-2 as for AirObject (cross-video negatives, SeqNet from
     # cached NetVLAD frame descriptors), only the networks differ.
@@ -93,6 +101,7 @@ def test_the_real_recipe_validates_on_the_test_videos_objects_unseen_coco_views_
     assert not cfg.get("pretrain")  # no stage 0 (it never beat its start on this backend)
     assert cfg.model.temporal.normalize_frames and cfg.stage2.init_from_frame_head and cfg.stage2.start_as_candidate
     assert cfg.features.name == "semantic" and cfg.features.crops and cfg.model.encoder.floor_residual
+    assert cfg.model.encoder.d_crop == 0  # validation chose the nodes alone over the crop as an input (README)
     assert cfg.model.frame_model.head.init == "identity" and cfg.stage1.start_as_candidate
     assert cfg.stage1.monitor == "mean"  # the TCN starts from the 3D baseline: stage 1 is chosen by it
 

@@ -20,14 +20,11 @@ recipe: [experiment=airobject_real]
 # `overrides` (of the recipe) make the variant; `runs` (one per seed, in seeds order; null for a seed trained here)
 # are finished runs to evaluate instead of training here: run folders with checkpoints/<stage>/ (for the base variant
 # also a run that stopped after stage 1, or a stage-1 .ckpt: its stage 2 is then trained here).
-# cached_features=false for the encoders that read every node (attention, temporal GAT, unique features), as the
-# sweep was measured (README, Ablations): they re-run the frozen frame model at every step and validation pass
-# (about 36 ms a frame on 2 CPU cores: 7 min an epoch over the recipe's 11,305 training frames, 2.5 min a pass over
-# its validation split), so they are shortened to fit the sweep on 2 cores: one stage-2 epoch over a quarter of the
-# training sequences, evaluated on whole halves only (`seq_len`, a variant's own sequence lengths). Their
-# evaluations read a node cache of each split (lightning/frame_cache.py, NodeFeatureCache, kept on disk);
-# cached_features=true trains and validates from one as well. The pooled encoders read the frame cache and run in
-# full.
+# The encoders that read every node (attention, temporal GAT, unique features) train, validate and are evaluated from
+# one node cache per seed and split (lightning/frame_cache.py, NodeFeatureCache: every node's x_s and x_l, float16,
+# on disk), built by the first of them; the pooled encoders from the frame cache, as the base run. To fit the sweep
+# on 2 CPU cores (budget 3 h) some runs are shortened, each where it says so: the node readers to one of the recipe's
+# 6 stage-2 epochs, the complete graph's stages, SeqNet's stage 2.
 variants:
   # AirObject as the recipe trains it: the frame-normalised TCN (docs/METHOD.md 5).
   tcn:
@@ -45,10 +42,7 @@ variants:
     overrides:
       - model/temporal=attention_tcn
       - model.name=airobject_attention_tcn
-      - stage2.module.cached_features=false
       - stage2.max_epochs=1
-      - ++trainer.limit_train_batches=0.25
-    seq_len: [null]
     runs: null
   slp:
     frame: shared
@@ -62,9 +56,7 @@ variants:
       - model/temporal=gat
       - model.temporal.width=256
       - model.name=airobject_gat
-      - stage2.module.cached_features=false
       - stage2.max_epochs=1
-      - ++trainer.limit_train_batches=0.25
       # Validated and evaluated on chunks of 4 frames: its k nearest nodes by x_L (2048 wide) over a whole half,
       # tens of thousands of nodes, made one validation batch take over 12 min on 2 CPU cores.
       - datamodule.eval_seq_len=4
@@ -82,16 +74,14 @@ variants:
     overrides:
       - model/temporal=unique_features
       - model.name=airobject_unique_features
-      - stage2.module.cached_features=false
       - stage2.max_epochs=1
-      - ++trainer.limit_train_batches=0.25
-    seq_len: [null]
     runs: null
   # Paper Table 2: fully connected object graphs. The graph is the frame model's input, so stage 1 trains again (from
   # the Delaunay run's stage 0 where it has one; the recipe has none), with the graph attention computed densely
   # (gat_complete: the same layer, without GATConv's per-edge messages). Its own names for its 2D and 3D rows.
-  # Trained in full, as the recipe: real objects average 83 keypoints (95% under 240), where a frame costs the same
-  # as on Delaunay edges (python benchmarks/topology.py, side by side).
+  # Real objects average 83 keypoints (95% under 240), where a frame costs the same as on Delaunay edges (python
+  # benchmarks/topology.py, side by side); shortened to fit the sweep (28-30 min a seed in full): stage 1 over half
+  # of its training batches, stage 2 for 2 of the recipe's 6 epochs.
   complete_graph:
     frame: stage0
     overrides:
@@ -100,6 +90,8 @@ variants:
       - model.name=airobject_complete_graph
       - model.frame_name=2d_baseline_complete_graph
       - model.mean_name=3d_baseline_complete_graph
+      - ++stage1.trainer.limit_train_batches=0.5
+      - stage2.max_epochs=2
     runs: null
   # NetVLAD (stage 1, chosen by its own score: it has no mean) and SeqNet (stage 2) trained the same way (the real
   # recipe's baselines). NetVLAD's stage 1 is cheap (a quarter of its epoch took 42 s on 2 CPU cores); SeqNet's 85M

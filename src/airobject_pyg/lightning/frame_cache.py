@@ -10,13 +10,13 @@ evaluation items of any length (`airobject_pyg.inference.Describer` with a ``fra
 passes and an evaluation's sequence lengths run the frame model once.
 
 The encoders that read every node (`AttentionTCN`, `TemporalGAT`, `UniqueFeaturesTCN`) get the nodes themselves:
-`NodeFeatureCache` keeps every frame's ``x_s`` (and ``x_l`` for encoders with ``uses_node_locations``) in float16,
+`NodeFeatureCache` keeps every frame's ``x_s`` and ``x_l`` (read by encoders with ``uses_node_locations``) in float16,
 half the memory of float32 (the descriptors from it differ from the model's by float16 rounding, about 1e-3 of
 their scale: tested), so their stage 2 and evaluations run the frame model once too.
 
-`load_or_build` keeps either on disk, keyed by the content of the frame model (its weights) and of the tracks (every
-tensor of every frame graph), so that the runs over one stage-1 model (the temporal ablations of a seed, and their
-evaluations) compute them once.
+`load_or_build` keeps either on disk, keyed by the content of the frame model (its weights; its fused inference copy
+has its key) and of the tracks (every tensor of every frame graph), so that the runs over one stage-1 model (the
+temporal ablations of a seed, and their evaluations) compute them once.
 """
 
 from __future__ import annotations
@@ -56,7 +56,12 @@ def _update(digest, tensor: Tensor) -> None:
 
 
 def module_digest(module: nn.Module) -> str:
-    """A key of a network's content: its class and every tensor of its state (weights and buffers)."""
+    """A key of a network's content: its class and every tensor of its state (weights and buffers). A fast
+    inference copy (``inference_of``: `AirCode.for_inference`) has its source's key: the same function, so an
+    evaluation reads the outputs its training's validation passes kept (equal to float rounding: tested)."""
+    source = getattr(module, "inference_of", None)
+    if source is not None:
+        return module_digest(source)
     digest = hashlib.blake2b(type(module).__qualname__.encode(), digest_size=12)
     for name, tensor in module.state_dict().items():
         digest.update(name.encode())
@@ -143,7 +148,8 @@ class NodeFeatureCache:
 
     Attributes:
         x_s: ``[N, D_o]`` structural features (`NODE_DTYPE`).
-        x_l: ``[N, D_o]`` location features (`NODE_DTYPE`), or None when not kept (``locations=False``).
+        x_l: ``[N, D_o]`` location features (`NODE_DTYPE`), or None (a frame model without them, or read for an
+            encoder that does not use them).
         offsets: ``[K + 1]`` where each frame's nodes start in ``x_s``; the last is N.
         descriptors: ``[K, D]`` the frame model's unit descriptor of each frame (float32).
     """
@@ -179,25 +185,32 @@ class NodeFeatureCache:
         batch_size: int = 64,
         device: str = "cpu",
         bf16: bool = False,
-        locations: bool = False,
     ) -> NodeFeatureCache:
         """Run the frozen frame model once over every frame of ``tracks`` (as `FrameFeatureCache.build`), keeping
-        every node's ``x_s`` (and ``x_l`` with ``locations``)."""
-        x_s, x_l, descriptors = [], [], []
+        every node's ``x_s``, and its ``x_l`` where the model gives one: one cache serves every encoder that reads
+        nodes, with locations or without. The rows are written into tensors of their final size (no second copy
+        of gigabytes of nodes to concatenate them)."""
+        counts = torch.tensor([g.num_nodes for tr in tracks for g in tr.graphs])
+        offsets = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
+        x_s = x_l = None
+        descriptors, start = [], 0
         for batch, out in _frame_passes(frame_model, tracks, batch_size, device, bf16, cls.__name__):
             if out.nodes is None or out.nodes.x_s.size(0) != batch.num_nodes:
                 raise ValueError(
                     f"NodeFeatureCache needs a frame model with one node feature per keypoint; "
                     f"{type(frame_model).__name__} gives {None if out.nodes is None else out.nodes.x_s.shape}"
                 )
-            x_s.append(out.nodes.x_s.to(NODE_DTYPE).cpu())
-            if locations:
-                x_l.append(out.nodes.x_l.to(NODE_DTYPE).cpu())
+            if x_s is None:
+                x_s = torch.empty(int(offsets[-1]), out.nodes.x_s.size(1), dtype=NODE_DTYPE)
+                if out.nodes.x_l is not None:
+                    x_l = torch.empty(int(offsets[-1]), out.nodes.x_l.size(1), dtype=NODE_DTYPE)
+            end = start + batch.num_nodes
+            x_s[start:end] = out.nodes.x_s
+            if x_l is not None:
+                x_l[start:end] = out.nodes.x_l
+            start = end
             descriptors.append(out.descriptors.float().cpu())
-        counts = torch.tensor([g.num_nodes for tr in tracks for g in tr.graphs])
-        offsets = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
-        built = cls(torch.cat(x_s), torch.cat(x_l) if locations else None, offsets, torch.cat(descriptors))
-        return built.to(device)
+        return cls(x_s, x_l, offsets, torch.cat(descriptors)).to(device)
 
     @classmethod
     def load_or_build(
@@ -209,7 +222,8 @@ class NodeFeatureCache:
         bf16: bool = False,
         locations: bool = False,
     ) -> NodeFeatureCache:
-        """`build`, kept on disk (`load_or_build`); a file kept without ``x_l`` serves ``locations=False`` only."""
+        """`build`, kept on disk (`load_or_build`); without ``locations`` the cache read has no ``x_l`` (the
+        encoder does not read it), with them a kept file without ``x_l`` is built again."""
         return load_or_build(cls, frame_model, tracks, cache_dir, device, bf16, locations=locations)
 
 
@@ -230,44 +244,50 @@ def _frame_passes(
             yield batch, frame_model(batch)
 
 
-def load_or_build(cache, frame_model, tracks, cache_dir, device: str = "cpu", bf16: bool = False, **options):
-    """``cache.build(...)`` kept in ``<cache_dir>/<model key>-<tracks key>-<precision>[-nodes[-xl]]-v<FORMAT>.pt``
+def load_or_build(cache, frame_model, tracks, cache_dir, device: str = "cpu", bf16: bool = False, locations=False):
+    """``cache.build(...)`` kept in ``<cache_dir>/<model key>-<tracks key>-<precision>[-nodes]-v<FORMAT>.pt``
     (`module_digest`, `tracks_digest`; written atomically) and read from there when present; ``cache_dir`` None:
     built, not kept. Node features are read memory-mapped (the pages stay on disk until a batch reads them, and the
-    system may drop them again), and a node file with ``x_l`` also serves an encoder that reads ``x_s`` only. A file
-    that cannot be read or does not fit the tracks is built again."""
-    if cache_dir is None:
-        return cache.build(frame_model, tracks, device=device, bf16=bf16, **options)
-    stem = Path(cache_dir) / f"{module_digest(frame_model)}-{tracks_digest(tracks)}-{'bf16' if bf16 else 'fp32'}"
+    system may drop them again); ``locations``: the node cache must hold ``x_l`` (without, it is read without). A
+    file that cannot be read or does not fit the tracks is built again."""
     nodes = cache is NodeFeatureCache
-    locations = bool(options.get("locations"))
-    kinds = ["-nodes-xl"] if nodes and locations else ["-nodes", "-nodes-xl"] if nodes else [""]
-    paths = [Path(f"{stem}{kind}-v{FORMAT}.pt") for kind in kinds]
+    if cache_dir is None:
+        built = cache.build(frame_model, tracks, device=device, bf16=bf16)
+        return _without_locations(built) if nodes and not locations else built
+    stem = f"{module_digest(frame_model)}-{tracks_digest(tracks)}-{'bf16' if bf16 else 'fp32'}"
+    path = Path(cache_dir) / f"{stem}{'-nodes' if nodes else ''}-v{FORMAT}.pt"
     frames = sum(len(tr.graphs) for tr in tracks)
     what = "node features" if nodes else "frame outputs"
-    for path in (p for p in paths if p.is_file()):
+    if path.is_file():
         try:
-            found = _read(cache, path, drop_locations=nodes and not locations)
-            if len(found) == frames:
+            found = _read(cache, path)
+            if len(found) != frames:
+                log.warning("%s holds %d frames, the tracks %d: built again", path, len(found), frames)
+            elif nodes and locations and found.x_l is None:
+                log.warning("%s holds no x_l (kept by an earlier version): built again", path)
+            else:
                 log.info("%s of %d frames from %s", what, frames, path)
-                return found.to(device)
-            log.warning("%s holds %d frames, the tracks %d: built again", path, len(found), frames)
+                return (_without_locations(found) if nodes and not locations else found).to(device)
         except (OSError, RuntimeError, KeyError, EOFError, TypeError) as err:
             log.warning("%s cannot be read (%s): built again", path, err)
-    built = cache.build(frame_model, tracks, device=device, bf16=bf16, **options)
+    built = cache.build(frame_model, tracks, device=device, bf16=bf16)
     rows = {f.name: getattr(built, f.name) for f in dataclasses.fields(built)}
     rows = {k: v.cpu() if isinstance(v, Tensor) else v for k, v in rows.items()}
-    atomic_write(paths[0], lambda f, rows=rows: torch.save(rows, f))
-    log.info("%s of %d frames kept in %s", what, frames, paths[0])
+    atomic_write(path, lambda f, rows=rows: torch.save(rows, f))
+    log.info("%s of %d frames kept in %s", what, frames, path)
     if not nodes:
         return built
     del built, rows  # the memory-mapped file in their place
-    return _read(cache, paths[0], drop_locations=False).to(device)
+    found = _read(cache, path)
+    return (found if locations else _without_locations(found)).to(device)
 
 
-def _read(cache, path: Path, drop_locations: bool):
-    found = cache(**torch.load(path, map_location="cpu", weights_only=True, mmap=cache is NodeFeatureCache))
-    return dataclasses.replace(found, x_l=None) if drop_locations else found
+def _read(cache, path: Path):
+    return cache(**torch.load(path, map_location="cpu", weights_only=True, mmap=cache is NodeFeatureCache))
+
+
+def _without_locations(nodes: NodeFeatureCache) -> NodeFeatureCache:
+    return dataclasses.replace(nodes, x_l=None)
 
 
 def cached_describer(

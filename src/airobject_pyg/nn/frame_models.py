@@ -55,7 +55,11 @@ class AirCode(nn.Module):
     def for_inference(self) -> AirCode:
         """A frozen copy with the encoder's fast inference path (`InferenceGraphEncoder`): the same function as this
         model in eval mode, 2x faster on CPU (benchmarks/encode.py)."""
-        return AirCode(InferenceGraphEncoder(self.encoder), copy.deepcopy(self.head)).requires_grad_(False).eval()
+        fast = AirCode(InferenceGraphEncoder(self.encoder), copy.deepcopy(self.head)).requires_grad_(False).eval()
+        # Where it came from, for the key of cached outputs (lightning/frame_cache.py, module_digest); set past
+        # nn.Module's __setattr__, so that it is no submodule (outside the copy's state_dict and .to()).
+        object.__setattr__(fast, "inference_of", self)
+        return fast
 
 
 class NetVLADFrames(nn.Module):
