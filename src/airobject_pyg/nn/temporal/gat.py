@@ -10,7 +10,6 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch_geometric.data import Batch
 from torch_geometric.nn import GATConv, MessagePassing
-from torch_geometric.utils import to_dense_batch
 
 from airobject_pyg.nn.node_features import NodeFeatures
 from airobject_pyg.nn.temporal.base import TemporalEncoder, num_sequences
@@ -22,9 +21,11 @@ def temporal_knn_edges(x_l: Tensor, sequence: Tensor, frame: Tensor, k: int, max
     """Edges from each node's ``k`` nearest nodes, by cosine of ``x_l``, among the OTHER frames of its sequence.
 
     Never an edge inside a frame, never one across sequences. A node whose sequence has fewer than ``k`` nodes in
-    other frames gets all of them (none for a single-frame sequence). Per sequence, a dense similarity of the
-    padded nodes (``to_dense_batch``) is masked and ``topk`` picks the neighbours; rows are taken in chunks so one
-    chunk's similarity tensor holds at most ``max_elements`` numbers. Ties go to ``topk``'s choice.
+    other frames gets all of them (none for a single-frame sequence). Each sequence's similarity is computed alone
+    (its nodes are contiguous: ``sequence`` is sorted), masked by frame, and ``topk`` picks the neighbours: the
+    work is the sum of the sequences' squared sizes, where padding every sequence to the largest of a batch (a
+    street scene's dozens of people beside one object) made it the batch size times the largest square. Rows are
+    taken in chunks so one chunk's similarity holds at most ``max_elements`` numbers. Ties go to ``topk``'s choice.
 
     Args:
         x_l: Location features ``[N, D]``.
@@ -41,26 +42,25 @@ def temporal_knn_edges(x_l: Tensor, sequence: Tensor, frame: Tensor, k: int, max
         raise ValueError(f"temporal_knn_edges: k must be >= 1, got {k}")
     if x_l.size(0) == 0:
         return torch.empty(2, 0, dtype=torch.long, device=x_l.device)
-    size = int(sequence.max()) + 1
-    dense, mask = to_dense_batch(F.normalize(x_l, dim=1), sequence, batch_size=size)
-    dense_frame, _ = to_dense_batch(frame, sequence, fill_value=-1, batch_size=size)
-    width = dense.size(1)
-    offset = torch.cumsum(mask.sum(dim=1), 0) - mask.sum(dim=1)
-    num = min(k, width)
-    chunk = max(1, max_elements // max(1, size * width))
+    z = F.normalize(x_l, dim=1)
+    sizes = torch.bincount(sequence).tolist()
     sources, targets = [], []
-    for lo in range(0, width, chunk):
-        rows = slice(lo, lo + chunk)
-        sim = torch.bmm(dense[:, rows], dense.transpose(1, 2))
-        allowed = mask[:, rows, None] & mask[:, None, :] & (dense_frame[:, rows, None] != dense_frame[:, None, :])
-        value, neighbour = sim.masked_fill(~allowed, float("-inf")).topk(num, dim=2)
-        keep = torch.isfinite(value)
-        node = torch.arange(lo, lo + sim.size(1), device=x_l.device)
-        sources.append((offset[:, None, None] + neighbour)[keep])
-        targets.append((offset[:, None, None] + node[None, :, None]).expand_as(neighbour)[keep])
-    source, target = torch.cat(sources), torch.cat(targets)
-    order = torch.argsort(target, stable=True)
-    return torch.stack([source[order], target[order]])
+    start = 0
+    for size in sizes:
+        nodes, frames = z[start : start + size], frame[start : start + size]
+        num = min(k, size)
+        chunk = max(1, max_elements // max(1, size))
+        for lo in range(0, size, chunk):
+            sim = nodes[lo : lo + chunk] @ nodes.T
+            same_frame = frames[lo : lo + chunk, None] == frames[None, :]
+            value, neighbour = sim.masked_fill(same_frame, float("-inf")).topk(num, dim=1)
+            keep = torch.isfinite(value)
+            node = torch.arange(start + lo, start + lo + sim.size(0), device=x_l.device)
+            sources.append((start + neighbour)[keep])
+            targets.append(node[:, None].expand_as(neighbour)[keep])
+        start += size
+    # Per sequence, per chunk, targets ascending: already sorted by target, nearest first.
+    return torch.stack([torch.cat(sources), torch.cat(targets)])
 
 
 class TemporalGAT(TemporalEncoder):
