@@ -509,3 +509,50 @@ def test_the_tracking_benchmark_times_the_track_command_s_tracker(checkpoint, ca
         assert "ms at 20 identities" in out and "video schoolgirls: 2 frames" in out and "method=temporal" in out
         assert out.count("frames/s") == 2 and "update at 2 frames: streaming" in out
         assert ("bf16" in out) == bool(extra)
+
+
+@pytest.mark.parametrize("d_crop", [0, 1280])
+def test_tracking_leaves_out_the_crop_embeddings_a_checkpoint_never_reads(d_crop, tmp_path, tiny_home):
+    """The real recipe's features carry crop embeddings (for the crop floors); a frame model without the crop input
+    does not read them, so `track` does not compute them (their CNN passes are half a frame's), while `track_eval`
+    (its observations from the feature cache, which holds them) and a model that reads them keep the embedder.
+    Without them the descriptors are the same."""
+    pytest.importorskip("efficientnet_lite_pytorch", reason="the [semantic] extra is not installed")
+    from conftest import SMALL_SEMANTIC
+
+    from airobject_pyg import train
+
+    run = tmp_path / "run"
+    overrides = [
+        "experiment=airobject_real",
+        "data=synthetic_tiny",
+        *SMALL_SEMANTIC,
+        f"model.encoder.d_crop={d_crop}",
+        "stage1.max_epochs=1",
+        "stage2.max_epochs=1",
+        "+trainer.limit_train_batches=1",
+        "+trainer.limit_val_batches=1",
+    ]
+    train.main(compose_config("train", overrides, run, tiny_home))
+    ckpt = run / "checkpoints" / "stage2" / "last.ckpt"
+    cfg = compose_config("track", [f"checkpoint={ckpt}", "method=single_frame"], tmp_path / "track", tiny_home)
+    tracker = make_tracker(cfg)
+    assert (tracker.crops is None) == (d_crop == 0)
+    assert load_model(ckpt, "single_frame").crops is not None  # track_eval's: the embedder kept
+    crop_cfg = compose_config("track", [f"checkpoint={ckpt}", "method=crop"], tmp_path / "crop", tiny_home)
+    assert make_tracker(crop_cfg).crops is not None  # the crop method reads them
+    # The same frame descriptors with the crop embeddings as without, for the model without the crop input.
+    kept = make_tracker(cfg)
+    kept.crops = load_model(ckpt, "single_frame").crops
+    data = shared_data() / "davis2017_multi"
+    frame = DavisDataset(data).load(sorted(p.name for p in (data / "JPEGImages").iterdir())[0]).frames[0]
+    masks = [frame.masks[i] for i in sorted(frame.masks)]
+    image, colour = kept.read(frame.image_path)
+    left_out, with_crops = tracker.observe(image, masks, colour), kept.observe(image, masks, colour)
+    assert [o is None for o in left_out] == [o is None for o in with_crops]
+    assert all(not o.embeddings for o in left_out if o is not None) == (d_crop == 0)
+    assert all(set(o.embeddings) == {"crop"} for o in with_crops if o is not None)
+    described = [(a, b) for a, b in zip(left_out, with_crops) if a is not None and a.descriptor is not None]
+    assert described
+    for a, b in described:
+        torch.testing.assert_close(a.descriptor, b.descriptor)

@@ -10,6 +10,7 @@ untrained methods (``floor``, ``crop``, ``crop_masked``) run without one on the 
 from __future__ import annotations
 
 import functools
+import logging
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from typing import Any
 
 from hydra.utils import instantiate
 from omegaconf import DictConfig
+from torch import nn
 
 from airobject_pyg.features.base import KeypointBackend
 from airobject_pyg.features.crops import CROP_KEYS, CropEmbedder
@@ -25,6 +27,8 @@ from airobject_pyg.inference import MODEL_METHODS
 from airobject_pyg.pipeline import load_describer, make_features
 from airobject_pyg.tracking.streaming import StreamingDescriber
 from airobject_pyg.tracking.tracker import Association, Tracker
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -46,6 +50,7 @@ def load_model(
     bf16: bool = False,
     features: Any = None,
     graph: Any = None,
+    keep_unread_crops: bool = True,
 ) -> TrackingModel:
     """A checkpoint (stage 2, or stage 1 for the single-frame methods) for tracking: its describer for ``method``
     (`airobject_pyg.pipeline.load_describer`: the fast inference copy of the frame model, on ``device``, under bf16
@@ -59,10 +64,24 @@ def load_model(
         bf16: Run the frame model under bf16 autocast (`StreamingDescriber`).
         features: A features config to use instead of the checkpoint's (checked to be of its width).
         graph: A graph config to use instead of the checkpoint's.
+        keep_unread_crops: Keep the features' crop embedder where neither the model nor ``method`` reads crops (as
+            `track_eval` does: its observations come from the feature cache, which holds them); False: leave it out,
+            so that tracking does not compute them.
     """
     loaded = load_describer(checkpoint, method, device=device, bf16=bf16, window=window, features=features, graph=graph)
     backend, crops = make_features(loaded.features)
+    unread = crops is not None and method not in CROP_KEYS and not takes_crops(loaded.module.frame_model)
+    if unread and not keep_unread_crops:
+        # Its features carry crop embeddings (for the crop floors) that this model never reads: on a frame of 7
+        # objects their CNN passes cost about as much as the frame's feature maps (benchmarks/cnn.py).
+        log.info("checkpoint=%s takes no crop embedding: objects are described without one", checkpoint)
+        crops = None
     return TrackingModel(loaded.describer, backend, instantiate(loaded.graph), crops)
+
+
+def takes_crops(frame_model: nn.Module) -> bool:
+    """Whether a frame model reads each frame's crop embedding (an encoder whose residual takes it: ``d_crop > 0``)."""
+    return any(getattr(m, "d_crop", 0) for m in frame_model.modules())
 
 
 def check_crops(method: str, crops: CropEmbedder | None, features: str) -> None:
@@ -106,7 +125,16 @@ def tracking_model(cfg: DictConfig) -> TrackingModel | None:
         return None
     features = cfg.get("features")
     if cfg.checkpoint:
-        model = load_model(cfg.checkpoint, cfg.method, cfg.window, cfg.device, cfg.bf16, features, cfg.get("graph"))
+        model = load_model(
+            cfg.checkpoint,
+            cfg.method,
+            cfg.window,
+            cfg.device,
+            cfg.bf16,
+            features,
+            cfg.get("graph"),
+            keep_unread_crops=False,
+        )
         check_crops(cfg.method, model.crops, f"checkpoint={cfg.checkpoint}'s features")
         return model
     if cfg.method in MODEL_METHODS:
