@@ -130,6 +130,9 @@ def train_run(cfg: DictConfig, overrides: list[str], run: Path) -> None:
     OmegaConf.save(train_cfg, run / ".hydra" / "config.yaml")
     OmegaConf.save(OmegaConf.create(overrides), run / ".hydra" / "overrides.yaml")
     train_and_evaluate(train_cfg)
+    # Before the evaluations build their own graphs: a complete-graph run's training graphs, freed but kept by the
+    # allocator, and the evaluation's on top of them got the process killed at 24 GB.
+    log_release(release_memory(), f"{run}: trained")
 
 
 def evaluate_run(cfg: DictConfig, checkpoint: Path, run: Path, variant: str, seed: int) -> None:
@@ -229,12 +232,15 @@ def run_variant(
     checkpoint = kept_checkpoint(source, evaluated_stage(source))
     log.info("%s seed %d: evaluating %s", name, seed, checkpoint)
     evaluate_run(cfg, checkpoint, run, name, seed)
-    before, after = release_memory()
-    if before is not None and after is not None:
-        log.info(
-            "%s seed %d done: resident memory %.1f GB, %.1f GB once released", name, seed, before / 1e9, after / 1e9
-        )
+    log_release(release_memory(), f"{name} seed {seed} done")
     return run, frame
+
+
+def log_release(released: tuple[int | None, int | None], what: str) -> None:
+    """Log `release_memory`'s resident bytes, before and after."""
+    before, after = released
+    if before is not None and after is not None:
+        log.info("%s: resident memory %.1f GB, %.1f GB once released", what, before / 1e9, after / 1e9)
 
 
 def run_sweep(cfg: DictConfig) -> list[Path]:
