@@ -70,8 +70,12 @@ def load_model(
     """
     loaded = load_describer(checkpoint, method, device=device, bf16=bf16, window=window, features=features, graph=graph)
     backend, crops = make_features(loaded.features)
-    unread = crops is not None and method not in CROP_KEYS and not takes_crops(loaded.module.frame_model)
-    if unread and not keep_unread_crops:
+    if (
+        not keep_unread_crops
+        and crops is not None
+        and method not in CROP_KEYS
+        and not takes_crops(loaded.module.frame_model)
+    ):
         # Its features carry crop embeddings (for the crop floors) that this model never reads: on a frame of 7
         # objects their CNN passes cost about as much as the frame's feature maps (benchmarks/cnn.py).
         log.info("checkpoint=%s takes no crop embedding: objects are described without one", checkpoint)
