@@ -339,6 +339,24 @@ def test_video_union(tmp_path: Path) -> None:
         VideoUnion([])
 
 
+def test_union_parts_are_labelled_by_their_split_file(tmp_path: Path) -> None:
+    """Two readers of one root apart by their split files (e.g. DAVIS-2016's training and validation videos) are
+    named by them; without a split file a label two parts share is numbered."""
+    annotation = write_json(tmp_path / "a.json", known_dataset())
+    (tmp_path / "train.txt").write_text("0043f083b5\n")
+    (tmp_path / "val.txt").write_text("ffd7c15f47\n")
+    train, val = (
+        YTVISDataset(annotation, tmp_path, videos=tmp_path / f, check_images=False) for f in ("train.txt", "val.txt")
+    )
+    assert (train.split, val.split) == ("train", "val")
+    assert VideoUnion([train, val]).part_labels() == [f"YTVISDataset:{tmp_path.name}/{s}" for s in ("train", "val")]
+    first, second = (
+        YTVISDataset(annotation, tmp_path, videos=[n], check_images=False) for n in ("0043f083b5", "ffd7c15f47")
+    )
+    assert first.split is None
+    assert VideoUnion([first, second]).part_labels() == [f"YTVISDataset:{tmp_path.name}#{i}" for i in (1, 2)]
+
+
 def compose_data(tmp_path: Path, overrides: list[str]):
     conf = Path(airobject_pyg.__file__).parent / "conf"
     primary = tmp_path / "probe_config"

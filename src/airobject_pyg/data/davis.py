@@ -20,7 +20,7 @@ import numpy as np
 from PIL import Image
 
 from airobject_pyg.data.images import is_hidden, natural_key
-from airobject_pyg.data.splits import Selection, select
+from airobject_pyg.data.splits import Selection, select, split_name
 from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
 
 log = logging.getLogger(__name__)
@@ -175,6 +175,7 @@ class DavisDataset:
         if not available:
             raise DatasetError(f"{self.kind} dataset {self.root}: {self.image_dir} holds no video folder")
         self._selected = select(available, videos, self.image_dir)
+        self.split = split_name(videos)
         self._selected_set = set(self._selected)
 
     def names(self) -> list[str]:

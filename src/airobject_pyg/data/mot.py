@@ -20,7 +20,7 @@ import numpy as np
 
 from airobject_pyg.data.davis import IMAGE_SUFFIXES, _files, _frame_order, _image_size
 from airobject_pyg.data.mots import LazyMasks
-from airobject_pyg.data.splits import Selection, select
+from airobject_pyg.data.splits import Selection, select, split_name
 from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
 
 PEDESTRIAN = 1
@@ -107,6 +107,7 @@ class MotBoxDataset:
         if not available:
             raise DatasetError(f"MOTChallenge dataset {self.root}: no sequence folder with an img1/ folder")
         self._selected = select(available, videos, self.root)
+        self.split = split_name(videos)
         self.annotations, self.classes = annotations, tuple(classes)
         self._tables: dict[str, tuple[list[Path], tuple[int, int], list[list[Row]], list[list[Row]]]] = {}
 

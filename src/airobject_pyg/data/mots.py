@@ -34,7 +34,7 @@ from airobject_pyg.data.davis import (
     _image_size,
     _positive_every,
 )
-from airobject_pyg.data.splits import Selection, select
+from airobject_pyg.data.splits import Selection, select, split_name
 from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
 from airobject_pyg.data.ytvis import compressed_runs
 
@@ -235,6 +235,7 @@ class MotsTextDataset:
                 f"MOTS dataset {self.root}: no <seq>.txt in {self.annotation_dir} with a frame folder in {image_dir}"
             )
         self._selected = select(available, videos, self.annotation_dir)
+        self.split = split_name(videos)
         self._tables: dict[str, tuple[list[Path], dict[int, list[TextObject]]]] = {}
 
     def names(self) -> list[str]:

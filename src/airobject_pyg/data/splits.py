@@ -58,6 +58,12 @@ def read_video_list(path: str | os.PathLike) -> list[str]:
     return names
 
 
+def split_name(selection: Selection) -> str | None:
+    """The name of a split file's selection (its stem, e.g. ``davis2016_val``), None for any other selection: what
+    tells apart two readers of one root (`VideoUnion.part_labels`)."""
+    return Path(selection).stem if isinstance(selection, str | os.PathLike) else None
+
+
 def select(available: Iterable[str], selection: Selection, source: str | os.PathLike) -> list[str]:
     """Choose the videos a reader serves.
 
@@ -151,9 +157,13 @@ class VideoUnion:
         return self._owner[name].load(name)
 
     def part_labels(self) -> list[str]:
-        """A name for each part (results by part, ``eval.by_part``): its reader's class and its root's folder,
-        e.g. ``MotsDataset:mots_0005``; a name two parts would share is numbered (``...#1``, ``...#2``)."""
-        labels = [f"{type(part).__name__}:{Path(part.root).name}" for part in self.parts]
+        """A name for each part (results by part, ``eval.by_part``): its reader's class, its root's folder and the
+        split file it was given (`split_name`), e.g. ``MotsDataset:mots_0005``,
+        ``DavisDataset:davis2016_train/davis2016_val``; a name two parts would share is numbered (``...#1``)."""
+        labels = []
+        for part in self.parts:
+            split = getattr(part, "split", None)
+            labels.append(f"{type(part).__name__}:{Path(part.root).name}" + (f"/{split}" if split else ""))
         return [
             f"{label}#{labels[:i].count(label) + 1}" if labels.count(label) > 1 else label
             for i, label in enumerate(labels)

@@ -21,7 +21,7 @@ import numpy as np
 from PIL import Image
 from pycocotools import mask as mask_util
 
-from airobject_pyg.data.splits import Selection, select
+from airobject_pyg.data.splits import Selection, select, split_name
 from airobject_pyg.data.video import DatasetError, Frame, Video, file_stamp
 
 Segmentation = dict[str, Any] | list[list[float]] | None
@@ -224,6 +224,7 @@ class YTVISDataset:
         self._tracks = self._parse_annotations(data, entries)
         self._videos = self._name_videos(entries)
         self._selected = select(self._videos, videos, self.annotation_file)
+        self.split = split_name(videos)
         self._selected_set = set(self._selected)
 
     def _read_json(self) -> dict[str, Any]:
