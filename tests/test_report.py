@@ -11,7 +11,7 @@ import torch
 
 from airobject_pyg import report
 from airobject_pyg.eval.metrics import pr_summary
-from airobject_pyg.eval.plots import plot_pr_curves
+from airobject_pyg.eval.plots import method_styles, plot_pr_curves
 from airobject_pyg.eval.results import ResultsError, read_results, write_results
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -218,6 +218,16 @@ def test_report_spread_counts_shared_methods_once_per_seed_and_tables_sequence_l
     assert captured.out.strip() == EXPECTED_SPREAD
     for name in ("pr_curves.png", "seq_len.png"):
         assert (out / name).read_bytes()[:8] == PNG_MAGIC and name in captured.err
+
+
+def test_each_method_keeps_one_style_apart_from_the_others():
+    """An ablation's 15 and more methods: no two of them share a colour and marker (the default cycle repeats
+    after 10), and a method named again (in another panel) keeps its first style."""
+    names = [f"m{i}" for i in range(25)]
+    styles = method_styles([*names, "m3"])
+    assert list(styles) == names
+    assert len({(style["color"], style["marker"]) for style in styles.values()}) == 25
+    assert len({style["color"] for style in list(styles.values())[:20]}) == 20
 
 
 def test_report_spread_stops_where_one_seeds_runs_disagree(tmp_path, capsys):

@@ -12,6 +12,7 @@ import os
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -20,14 +21,19 @@ from airobject_pyg.eval.results import ResultsError, atomic_write, check_summary
 __all__ = ["plot_pr_curves", "plot_pr_panels", "plot_seq_len_panels", "read_results", "write_results"]
 
 
-def _panel_axes(panels: Mapping[str, Mapping], columns: int, width: float, dpi: int) -> tuple[Figure, Iterator]:
+def _panel_axes(
+    panels: Mapping[str, Mapping], columns: int, width: float, dpi: int, extra_width: float = 0.0
+) -> tuple[Figure, Iterator]:
     """A figure with one axes per panel on a grid of ``columns``, and (title, content, axes) for each panel in turn
-    (the axes titled, gridded; a panel with nothing to plot raises `ResultsError`)."""
+    (the axes titled, gridded; a panel with nothing to plot raises `ResultsError`). ``extra_width`` inches are
+    added for a figure legend beside the panels (the layout is then matplotlib's constrained one, which makes room
+    for it)."""
     if not panels:
         raise ResultsError("nothing to plot: no panels")
     ncols = min(columns, len(panels))
     nrows = math.ceil(len(panels) / ncols)
-    figure = Figure(figsize=(width * ncols, 4.5 * nrows), dpi=dpi)
+    layout = "constrained" if extra_width else None
+    figure = Figure(figsize=(width * ncols + extra_width, 4.5 * nrows), dpi=dpi, layout=layout)
     FigureCanvasAgg(figure)
 
     def each() -> Iterator:
@@ -43,8 +49,20 @@ def _panel_axes(panels: Mapping[str, Mapping], columns: int, width: float, dpi: 
     return figure, each()
 
 
+def method_styles(names: Iterator[str] | list[str]) -> dict[str, dict]:
+    """A line style for each method, the same in every panel: 20 colours (``tab20``), then the markers change, so an
+    ablation's 15 and more methods stay apart (the default cycle repeats after 10)."""
+    colours = colormaps["tab20"].colors
+    markers = "osD^v"
+    return {
+        name: {"color": colours[i % len(colours)], "marker": markers[i // len(colours) % len(markers)]}
+        for i, name in enumerate(dict.fromkeys(names))
+    }
+
+
 def _save(figure: Figure, path: str | os.PathLike) -> Path:
-    figure.tight_layout()
+    if figure.get_layout_engine() is None:
+        figure.tight_layout()
     return atomic_write(path, lambda handle: figure.savefig(handle, format="png"))
 
 
@@ -114,20 +132,26 @@ def plot_seq_len_panels(
     Returns:
         The path written.
     """
-    figure, each = _panel_axes(panels, columns, 6.0, dpi)
+    styles = method_styles([name for series in panels.values() for name in series])
+    figure, each = _panel_axes(panels, columns, 6.0, dpi, extra_width=3.0)
     for _, series, axes in each:
         labels = list(dict.fromkeys(str(n) for line in series.values() for n in line["lengths"]))
         for name, line in series.items():
             x = [labels.index(str(n)) for n in line["lengths"]]
             mean = [100 * v for v in line["mean"]]
             std = [100 * v for v in line["std"]]
-            (drawn,) = axes.plot(x, mean, marker="o", markersize=3, label=name)
+            axes.plot(x, mean, markersize=4, label=name, **styles[name])
             low = [m - s for m, s in zip(mean, std)]
             high = [m + s for m, s in zip(mean, std)]
-            axes.fill_between(x, low, high, color=drawn.get_color(), alpha=0.2, linewidth=0)
+            axes.fill_between(x, low, high, color=styles[name]["color"], alpha=0.2, linewidth=0)
         axes.set_xticks(range(len(labels)))
         axes.set_xticklabels(labels)
         axes.set_xlabel("Sequence length s_l (frames per descriptor)")
         axes.set_ylabel("PR-AUC (%)")
-        axes.legend(loc="lower right", fontsize="x-small")
+    # One legend for every panel, beside them: inside a panel it hid the curves it named.
+    handles = {}
+    for axes in figure.axes:
+        for handle, label in zip(*axes.get_legend_handles_labels()):
+            handles.setdefault(label, handle)
+    figure.legend(handles.values(), handles.keys(), loc="outside right center", fontsize="small")
     return _save(figure, path)
