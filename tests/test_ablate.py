@@ -453,6 +453,29 @@ def test_a_sweep_of_variants_with_their_own_frame_model_needs_no_base_run(tmp_pa
     assert (tmp_path / "sweep" / "complete_graph" / "seed3" / "checkpoints" / "stage1").is_dir()  # its own stage 1
 
 
+def test_runs_txt_keeps_the_seeds_of_earlier_processes_of_the_sweep(tmp_path):
+    """A sweep run one seed per process (``seeds=[k]``, same ``hydra.run.dir``) lists every seed's evaluations in
+    ``runs.txt``, variant by variant, seed by seed; a listed folder whose results are gone is left out."""
+
+    def folders(seed, variants=("tcn", "slp")):
+        made = []
+        for variant in variants:
+            for mode in ("within_video", "cross_video"):
+                folder = tmp_path / variant / f"seed{seed}" / "eval" / f"val_{mode}"
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / "results.json").write_text("{}")
+                made.append(folder)
+        return made
+
+    listing = tmp_path / sweep_module.RUNS_FILE
+    zero, one, two = folders(0), folders(1), folders(2, variants=("tcn",))
+    listing.write_text("".join(f"{f}\n" for f in [*zero, *two]))
+    (two[0] / "results.json").unlink()
+    merged = sweep_module.merge_listing(listing, one, ["tcn", "slp"])
+    assert merged == [*zero[:2], *one[:2], two[1], *zero[2:], *one[2:]]
+    assert sweep_module.merge_listing(tmp_path / "none.txt", one, ["tcn", "slp"]) == one
+
+
 def test_release_memory_returns_the_freed_heap_to_the_system():
     """What a finished run leaves: small blocks freed with a few still alive keep the heap's pages resident until
     the allocator is asked to return them (the 20 GB a sweep carried into its next seed)."""

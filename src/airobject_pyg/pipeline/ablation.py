@@ -21,6 +21,7 @@ import gc
 import logging
 import os
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -264,6 +265,32 @@ def run_sweep(cfg: DictConfig) -> list[Path]:
             runs[name].append(run)
     folders = [folder for name in cfg.variants for run in runs[name] for folder in evaluation_dirs(cfg, run)]
     listing = Path(cfg.paths.output_dir) / RUNS_FILE
-    atomic_write(listing, lambda handle: handle.write("".join(f"{f}\n" for f in folders).encode("utf-8")))
+    listed = merge_listing(listing, folders, list(cfg.variants))
+    atomic_write(listing, lambda handle: handle.write("".join(f"{f}\n" for f in listed).encode("utf-8")))
     log.info("the tables: python -m airobject_pyg.report $(cat %s) --spread --metrics pr_auc", listing)
     return folders
+
+
+def merge_listing(listing: Path, folders: Sequence[Path], variants: Sequence[str]) -> list[Path]:
+    """This process's evaluation folders with those an earlier process of the same sweep listed (a sweep run one
+    seed per process, as a 24 GB machine needs), so ``runs.txt`` names every seed's: variant by variant (in
+    ``variants`` order, then others by name), seed by seed. A listed folder whose ``results.json`` is gone is left
+    out, with a warning."""
+    earlier: list[Path] = []
+    if listing.is_file():
+        for line in listing.read_text(encoding="utf-8").splitlines():
+            folder = Path(line.strip())
+            if not line.strip() or folder in folders:
+                continue
+            if (folder / "results.json").is_file():
+                earlier.append(folder)
+            else:
+                log.warning("%s listed %s, which holds no results.json any more: left out", listing, folder)
+    rank = {name: i for i, name in enumerate(variants)}
+
+    def key(folder: Path) -> tuple:
+        variant, seed = folder.parent.parent.parent.name, folder.parent.parent.name
+        number = int(seed[4:]) if seed.startswith("seed") and seed[4:].isdigit() else -1
+        return rank.get(variant, len(rank)), variant, number
+
+    return sorted(dict.fromkeys([*earlier, *folders]), key=key)
