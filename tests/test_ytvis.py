@@ -348,12 +348,12 @@ def test_union_parts_are_labelled_by_their_split_file(tmp_path: Path) -> None:
     train, val = (
         YTVISDataset(annotation, tmp_path, videos=tmp_path / f, check_images=False) for f in ("train.txt", "val.txt")
     )
-    assert (train.split, val.split) == ("train", "val")
+    assert (train.split_name, val.split_name) == ("train", "val")
     assert VideoUnion([train, val]).part_labels() == [f"YTVISDataset:{tmp_path.name}/{s}" for s in ("train", "val")]
     first, second = (
         YTVISDataset(annotation, tmp_path, videos=[n], check_images=False) for n in ("0043f083b5", "ffd7c15f47")
     )
-    assert first.split is None
+    assert first.split_name is None
     assert VideoUnion([first, second]).part_labels() == [f"YTVISDataset:{tmp_path.name}#{i}" for i in (1, 2)]
 
 

@@ -175,7 +175,7 @@ class DavisDataset:
         if not available:
             raise DatasetError(f"{self.kind} dataset {self.root}: {self.image_dir} holds no video folder")
         self._selected = select(available, videos, self.image_dir)
-        self.split = split_name(videos)
+        self.split_name = split_name(videos)
         self._selected_set = set(self._selected)
 
     def names(self) -> list[str]:

@@ -107,7 +107,7 @@ class MotBoxDataset:
         if not available:
             raise DatasetError(f"MOTChallenge dataset {self.root}: no sequence folder with an img1/ folder")
         self._selected = select(available, videos, self.root)
-        self.split = split_name(videos)
+        self.split_name = split_name(videos)
         self.annotations, self.classes = annotations, tuple(classes)
         self._tables: dict[str, tuple[list[Path], tuple[int, int], list[list[Row]], list[list[Row]]]] = {}
 

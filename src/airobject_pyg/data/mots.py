@@ -235,7 +235,7 @@ class MotsTextDataset:
                 f"MOTS dataset {self.root}: no <seq>.txt in {self.annotation_dir} with a frame folder in {image_dir}"
             )
         self._selected = select(available, videos, self.annotation_dir)
-        self.split = split_name(videos)
+        self.split_name = split_name(videos)
         self._tables: dict[str, tuple[list[Path], dict[int, list[TextObject]]]] = {}
 
     def names(self) -> list[str]:

@@ -162,7 +162,7 @@ class VideoUnion:
         ``DavisDataset:davis2016_train/davis2016_val``; a name two parts would share is numbered (``...#1``)."""
         labels = []
         for part in self.parts:
-            split = getattr(part, "split", None)
+            split = getattr(part, "split_name", None)
             labels.append(f"{type(part).__name__}:{Path(part.root).name}" + (f"/{split}" if split else ""))
         return [
             f"{label}#{labels[:i].count(label) + 1}" if labels.count(label) > 1 else label

@@ -224,7 +224,7 @@ class YTVISDataset:
         self._tracks = self._parse_annotations(data, entries)
         self._videos = self._name_videos(entries)
         self._selected = select(self._videos, videos, self.annotation_file)
-        self.split = split_name(videos)
+        self.split_name = split_name(videos)
         self._selected_set = set(self._selected)
 
     def _read_json(self) -> dict[str, Any]:
