@@ -267,7 +267,11 @@ def run_sweep(cfg: DictConfig) -> list[Path]:
     listing = Path(cfg.paths.output_dir) / RUNS_FILE
     listed = merge_listing(listing, folders, list(cfg.variants))
     atomic_write(listing, lambda handle: handle.write("".join(f"{f}\n" for f in listed).encode("utf-8")))
-    log.info("the tables: python -m airobject_pyg.report $(cat %s) --spread --metrics pr_auc", listing)
+    log.info(
+        "the tables: python -m airobject_pyg.report $(cat %s) --spread --metrics pr_auc --out %s",
+        listing,
+        listing.parent,
+    )
     return folders
 
 
