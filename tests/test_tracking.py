@@ -335,6 +335,23 @@ def davis_sets(split: str, root) -> list[str]:
     return [f"~{split}.{default}", f"+{split}.{split}={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{root}'}}"]
 
 
+def test_track_eval_table_gives_the_sample_std_over_checkpoints():
+    """Known answer: HOTA 70, 72, 74 over three seeds is 72.0 ± 2.0 (the sample std, as `report --spread`; the
+    population std would be 1.6); one run is its value alone."""
+    from airobject_pyg import track_eval
+
+    def scores(hota, identities):
+        one = {"HOTA": hota, "AssA": hota - 20, "IDF1": hota - 4, "identities": identities, "objects": 10}
+        return {"scores": {"test/continuous": one, "test/revisit": one}}
+
+    results = {"methods": {"temporal": {"seeds": [scores(70.0, 12), scores(72.0, 11), scores(74.0, 10)]}}}
+    results["methods"]["iou"] = scores(60.0, 16)
+    rows = track_eval.table(results).splitlines()[2:]
+    cells = "72.0 ± 2.0 | 52.0 ± 2.0 | 68.0 ± 2.0 | 12, 11, 10 / 10"
+    assert rows[0] == f"| temporal | test | {cells} | {cells} |"
+    assert rows[1] == "| iou | test | 60.0 | 40.0 | 56.0 | 16 / 10 | 60.0 | 40.0 | 56.0 | 16 / 10 |"
+
+
 def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path, tiny_home):
     needs_trackeval()
     from airobject_pyg import memory, track_eval

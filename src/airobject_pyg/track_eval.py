@@ -22,6 +22,7 @@ import dataclasses
 import functools
 import json
 import logging
+import statistics
 import time
 from pathlib import Path
 
@@ -261,10 +262,11 @@ def main(cfg: DictConfig) -> dict:
 
 
 def _cell(rows: list[dict], key: str) -> str:
+    """One score over the checkpoints: mean ± the sample std (n - 1, as `report --spread`), or the one value."""
     values = [r[key] for r in rows]
     if key == "identities":
         return ", ".join(str(v) for v in values)
-    return f"{values[0]:.1f}" if len(values) == 1 else f"{np.mean(values):.1f} ± {np.std(values):.1f}"
+    return f"{values[0]:.1f}" if len(values) == 1 else f"{statistics.mean(values):.1f} ± {statistics.stdev(values):.1f}"
 
 
 def table(results: dict) -> str:
