@@ -516,6 +516,12 @@ def test_the_objects_of_a_frame_update_together_or_one_by_one(name):
         torch.testing.assert_close(encoder.readout(torch.cat(alone)), expected, atol=1e-6, rtol=0)
         with pytest.raises(ValueError, match=r"state must be \[K=3, S \+ 1="):
             encoder.update(together[:1], frame)
+        # Terms given (a tracker's, computed once per observation) give the same states; terms of other rows do not fit.
+        torch.testing.assert_close(
+            encoder.update(together, frame, encoder.terms(frame)), together + encoder.terms(frame)
+        )
+        with pytest.raises(ValueError, match=r"terms \[1, "):
+            encoder.update(together, frame, encoder.terms(frame[0]))
     assert len(frame[-1]) == 1 and torch.equal(frame[-1].counts, frame[2].counts)
 
 

@@ -136,6 +136,39 @@ def test_streaming_descriptor_equals_the_batch_encoder_after_every_frame(name):
         torch.testing.assert_close(streamed, expected, atol=1e-5, rtol=1e-4)
 
 
+@pytest.mark.parametrize("name", ["tcn_of_frames", "mean_of_frames", "floor"])
+def test_an_observation_is_pooled_once_however_many_states_absorb_it(name, monkeypatch):
+    """The encoder's per-frame terms (the TCN's map of the frame) are computed at an observation's first use and
+    kept on it: a query state and a track state that absorb it, again under another setting, cost one `terms`
+    call, and their descriptors are those of terms computed afresh."""
+    method, make, _ = STREAMING[name]
+    frame_model, encoder = small_model(make() if make is not None else TCN(D_O))
+    describer, builder = StreamingDescriber(frame_model, encoder, method), ObjectGraphBuilder()
+    observations = [
+        observe_points(describer, builder, [{1: p}], 3)[0][1] for p in object_frames(np.random.default_rng(2), 3)
+    ]
+    fresh = []
+    for seen in observations:
+        state = ObjectState()
+        describer.add(state, seen)
+        fresh.append(state)
+    pooling = describer.pooling(observations[0].stats)
+    calls = []
+    terms = type(pooling).terms
+    monkeypatch.setattr(type(pooling), "terms", lambda self, stats: calls.append(1) or terms(self, stats))
+    for seen in observations:
+        seen.terms.clear()
+    track = ObjectState()
+    for _ in range(2):  # two settings replaying the same observations
+        for seen, expected in zip(observations, fresh):
+            query = ObjectState()
+            describer.add(query, seen)
+            describer.add(track, seen)
+            torch.testing.assert_close(describer.describe([query]), describer.describe([expected]))
+    assert len(calls) == len(observations)
+    assert list(observations[0].terms) == [pooling]
+
+
 @pytest.mark.parametrize(
     "make",
     [

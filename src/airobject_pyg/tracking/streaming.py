@@ -50,11 +50,13 @@ class FrameObservation:
         stats: Its row of the frame's `FrameStats` (one row: ``sums`` None without a frame model or for frame
             models without nodes, ``descriptors`` None without a frame model); None without a graph.
         embeddings: The unit crop embeddings by name (`CROP_KEYS`, ``[C]`` each), empty without a crop embedder.
+        terms: Its state rows by pooled encoder (`StreamingDescriber.terms`), computed at first use.
     """
 
     graph: Data | None
     stats: FrameStats | None = None
     embeddings: dict[str, Tensor] = field(default_factory=dict)
+    terms: dict[nn.Module, Tensor] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def descriptor(self) -> Tensor | None:
@@ -196,6 +198,17 @@ class StreamingDescriber:
         return FrameObservation(None, embeddings=tensors)
 
     @torch.no_grad()
+    def terms(self, encoder: PooledEncoder, obs: FrameObservation) -> Tensor:
+        """The observation's state row ``[1, S + 1]`` for ``encoder`` (`PooledEncoder.terms`), computed once per
+        observation and kept on it: a tracker adds each observation twice (to its one-frame query and to the track
+        it joins), and `track_eval` replays the same observations under every setting it tries, where the TCN's
+        per-frame map was 9 of every 10 seconds."""
+        rows = obs.terms.get(encoder)
+        if rows is None:
+            rows = obs.terms[encoder] = encoder.terms(obs.stats)
+        return rows
+
+    @torch.no_grad()
     def add(self, state: ObjectState, obs: FrameObservation) -> None:
         """Absorb one frame into an object's state (constant cost; the window's graphs bounded by ``window``)."""
         if obs.stats is not None:
@@ -203,7 +216,7 @@ class StreamingDescriber:
             if encoder is not None:
                 if state.pooled is None:
                     state.pooled = encoder.init_state(1, self.device)
-                state.pooled = encoder.update(state.pooled, obs.stats)
+                state.pooled = encoder.update(state.pooled, obs.stats, self.terms(encoder, obs))
             if obs.descriptor is not None:
                 state.last_descriptor = obs.descriptor
         for key, embedding in obs.embeddings.items():

@@ -82,12 +82,14 @@ class PooledEncoder(TemporalEncoder):
         self._check_streams()
         return torch.zeros(num_states, self.state_dim + 1, device=device, dtype=dtype)
 
-    def update(self, state: Tensor, stats: FrameStats) -> Tensor:
+    def update(self, state: Tensor, stats: FrameStats, terms: Tensor | None = None) -> Tensor:
         """The states after one more frame each: row ``k`` of ``state`` absorbs row ``k`` of ``stats``.
 
         Args:
             state: ``[K, S + 1]``.
             stats: ``K`` rows, e.g. the statistics of one frame's ``K`` objects (`frame_stats` of their graphs).
+            terms: ``terms(stats)`` where the caller has them already (a tracker adds one observation to a query
+                and to the track it joins, under every setting it tries: `StreamingDescriber.terms`).
 
         Returns:
             The new states ``[K, S + 1]`` (``state`` is not modified).
@@ -98,7 +100,10 @@ class PooledEncoder(TemporalEncoder):
                 f"{type(self).__name__}.update: state must be [K={len(stats)}, S + 1={self.state_dim + 1}] for "
                 f"{len(stats)} frame rows, got {list(state.shape)}"
             )
-        return state + self.terms(stats).to(state.dtype)
+        terms = self.terms(stats) if terms is None else terms
+        if terms.shape != state.shape:
+            raise ValueError(f"{type(self).__name__}.update: terms {list(terms.shape)}, state {list(state.shape)}")
+        return state + terms.to(state.dtype)
 
     def readout(self, state: Tensor) -> Tensor:
         """The descriptors ``[K, out_dim]`` of states ``[K, S + 1]`` (each must have seen a frame)."""
