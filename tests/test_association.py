@@ -8,6 +8,8 @@ import itertools
 
 import numpy as np
 import pytest
+import torch
+import torch.nn.functional as F
 from conftest import UnitDescriber
 from conftest import unit_observation as obs
 from hypothesis import given, settings
@@ -17,6 +19,12 @@ from airobject_pyg.tracking import Association, BoxKalman, BoxMask, Tracker, Tra
 from airobject_pyg.tracking.association import gated_assignment
 from airobject_pyg.tracking.kalman import box_to_measurement, state_to_box
 from airobject_pyg.tracking.regions import box_iou, mask_iou
+from airobject_pyg.tracking.streaming import StreamingDescriber
+
+
+def normalize(vector) -> np.ndarray:
+    vector = np.asarray(vector, dtype=np.float64)
+    return vector / np.linalg.norm(vector)
 
 
 def box_mask(x0: int, y0: int = 2, size: int = 6, shape=(20, 60)) -> np.ndarray:
@@ -168,6 +176,65 @@ def test_a_lost_track_is_found_again_by_its_descriptor_after_a_gap():
     assert known.assign([box_mask(40), box_mask(1), box_mask(30)], [obs(E[1]), obs(E[0]), obs(E[2])]) == [2, 1, 3]
     assert known.tracks[1].status is TrackStatus.ACTIVE and known.tracks[1].kalman is not None
     assert known.stats.reidentified == 1 and known.summary()["2"]["frames"] == [0, 5]
+
+
+class MeanDescriber(UnitDescriber):
+    """A stand-in whose descriptor grows: the normalised sum of an object's observed vectors."""
+
+    method = "mean_of_frames"
+    merge = StreamingDescriber.merge
+
+    def add(self, state, obs):
+        total = state.embedding_sums.get("sum")
+        state.embedding_sums["sum"] = obs.descriptor.clone() if total is None else total + obs.descriptor
+        state.frames += 1
+
+    def describe(self, states):
+        return F.normalize(torch.stack([s.embedding_sums["sum"] for s in states]), dim=1)
+
+
+def growing(reid_frames: int) -> Tracker:
+    return Tracker(
+        MeanDescriber(),
+        None,
+        None,
+        method="mean_of_frames",
+        association=Association(reid_threshold=0.9, max_age=0, reid_frames=reid_frames),
+    )
+
+
+RETURNING = normalize([1.0, 1.2, 0.0, 0.0])  # an object back after a gap, its first frame unlike its past (cos 0.64)
+
+
+def test_a_young_identity_is_taken_in_by_the_one_its_growing_descriptor_finds():
+    """``reid_frames``: a returning object missed by its first frame's descriptor (cosine 0.64 < 0.9) gets a new
+    identity, then its descriptor over 2 frames (cosine 0.906) finds the old one, which goes on from that frame; the
+    young identity keeps the frame it had. Without it (0) the new identity stays."""
+    for reid_frames, expected in ((5, [1, 1]), (0, [2, 2])):
+        known = growing(reid_frames)
+        assert known.assign([box_mask(0)], [obs(E[0])]) == [1]
+        assert known.assign([], []) == []  # away: lost, then in the memory
+        assert known.assign([box_mask(40)], [obs(RETURNING)]) == [2]
+        assert [known.assign([box_mask(40)], [obs(E[0])])[0] for _ in range(2)] == expected
+    assert known.stats.merged == 0
+    known = growing(5)
+    for mask, vector in ((box_mask(0), E[0]), (None, None), (box_mask(40), RETURNING), (box_mask(40), E[0])):
+        known.assign([mask] if mask is not None else [], [obs(vector)] if vector is not None else [])
+    assert known.stats.merged == 1 and known.stats.identities == 2
+    young, old = known.tracks[1], known.tracks[0]
+    assert young.status is TrackStatus.MERGED and young.merged_into == 1 and old.status is TrackStatus.ACTIVE
+    assert known.summary()["2"]["frames"] == [2] and known.summary()["1"]["frames"] == [0, 3]
+    assert old.state.frames == 3 and old.kalman is not None
+
+
+def test_a_young_identity_is_never_taken_in_by_one_seen_beside_it():
+    """An identity seen in a frame after the young one appeared is another object, whatever the cosine."""
+    known = growing(5)
+    assert known.assign([box_mask(0)], [obs(E[0])]) == [1]
+    assert known.assign([box_mask(1), box_mask(40)], [obs(E[0]), obs(RETURNING)]) == [1, 2]  # side by side
+    assert known.assign([box_mask(41)], [obs(E[0])]) == [2]  # 1 is gone; 2's descriptor now near 1's
+    assert known.assign([box_mask(41)], [obs(E[0])]) == [2]
+    assert known.stats.merged == 0
 
 
 def test_a_tentative_track_that_never_confirms_leaves_no_identity():

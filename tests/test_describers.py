@@ -61,7 +61,12 @@ def entry_point_config(name: str, checkpoint, tmp_path, home, setting: str):
     if name == "memory":
         build = ["command=build", f"video={video}", f"masks={masks}", f"memory={tmp_path / 'm.npz'}"]
         return compose_config("memory", [*build, *common], tmp_path / "run", home)
-    sets = ["~val.mots", "~test.davis", f"+val.v={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{root}'}}"]
+    sets = [
+        "~val.mots",
+        "~val.davis16",
+        "~test.davis",
+        f"+val.v={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{root}'}}",
+    ]
     return compose_config("track_eval", [*sets, "methods=[temporal]", *common], tmp_path / "run", home)
 
 

@@ -218,6 +218,7 @@ BAD_VALUES = [
     ("association.overlap=centre", r"association.overlap must be one of \('mask', 'box'\), got 'centre'"),
     ("association.max_age=-1", r"association.max_age must be an integer >= 0, got -1"),
     ("association.min_hits=0", r"association.min_hits must be an integer >= 1, got 0"),
+    ("association.reid_frames=-1", r"association.reid_frames must be an integer >= 0, got -1"),
     ("mots_class=0", r"mots_class must be an integer >= 1, got 0"),
     ("window=0", r"window must be an integer >= 1, got 0"),
     ("min_keypoints=2.5", r"min_keypoints must be an integer >= 1, got 2.5"),
@@ -637,6 +638,7 @@ def eval_config(tmp_path, home, val, test, *overrides):
     """``track_eval`` on the DAVIS-layout folders ``val`` and ``test`` (sets named so), IoU-only and temporal."""
     sets = [
         "~val.mots",
+        "~val.davis16",
         "~test.davis",
         f"+val.val={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{val}'}}",
         f"+test.test={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{test}'}}",

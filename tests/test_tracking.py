@@ -169,6 +169,30 @@ def test_an_observation_is_pooled_once_however_many_states_absorb_it(name, monke
     assert list(observations[0].terms) == [pooling]
 
 
+@pytest.mark.parametrize("name", ["tcn_of_frames", "attention_tcn", "single_frame", "floor"])
+def test_a_merged_state_is_the_state_of_both_objects_frames(name):
+    """`StreamingDescriber.merge` (a young identity taken in by an older one): the older state absorbs the other's
+    frames as if they had been added after its own, for a pooled encoder, a window of graphs, the last frame's
+    descriptor and the floor; the crop sums add."""
+    method, make, _ = STREAMING[name]
+    frame_model, encoder = small_model(make() if make is not None else TCN(D_O))
+    describer, builder = StreamingDescriber(frame_model, encoder, method, window=3), ObjectGraphBuilder()
+    observations = [
+        observe_points(describer, builder, [{1: p}], 3)[0][1] for p in object_frames(np.random.default_rng(3), 6)
+    ]
+    for k, seen in enumerate(observations):
+        seen.embeddings["crop"] = torch.full((4,), float(k))
+    older, younger, whole = ObjectState(), ObjectState(), ObjectState()
+    for k, seen in enumerate(observations):
+        describer.add(older if k < 4 else younger, seen)
+        describer.add(whole, seen)
+    describer.merge(older, younger)
+    torch.testing.assert_close(describer.describe([older]), describer.describe([whole]), atol=1e-6, rtol=1e-5)
+    assert older.frames == whole.frames == 6 and list(older.window) == list(whole.window)
+    torch.testing.assert_close(older.embedding_sums["crop"], torch.full((4,), 15.0))
+    assert younger.frames == 2  # the other state is read, not changed
+
+
 @pytest.mark.parametrize(
     "make",
     [
@@ -364,8 +388,10 @@ def test_streaming_tracker_on_real_frames_through_the_checkpoint(checkpoint, tmp
 
 def davis_sets(split: str, root) -> list[str]:
     """``track_eval`` overrides: the ``split`` sets are the one DAVIS-layout folder ``root``, named ``split``."""
-    default = {"val": "mots", "test": "davis"}[split]
-    return [f"~{split}.{default}", f"+{split}.{split}={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{root}'}}"]
+    defaults = {"val": ["mots", "davis16"], "test": ["davis"]}[split]
+    return [f"~{split}.{name}" for name in defaults] + [
+        f"+{split}.{split}={{_target_:airobject_pyg.data.davis.DavisDataset,root:'{root}'}}"
+    ]
 
 
 def test_track_eval_table_gives_the_sample_std_over_checkpoints():

@@ -429,6 +429,7 @@ def _check_association(cfg: DictConfig, key: str = "association") -> None:
     _number(cfg, f"{key}.reid_threshold", -1.0, 1.0)
     _positive(cfg, f"{key}.max_age", minimum=0)
     _positive(cfg, f"{key}.min_hits")
+    _positive(cfg, f"{key}.reid_frames", minimum=0)
 
 
 def _check_features(cfg: DictConfig, method: str, checkpoint: dict[str, Any] | None) -> None:

@@ -25,6 +25,12 @@ val:
   mots:
     _target_: airobject_pyg.data.mots.MotsDataset
     root: ${paths.shared_data}/mots_0005
+  # The 10 DAVIS-2016 validation videos (one object each, of 10 kinds), which choose the recipe's epochs too: in the
+  # revisit protocol each object comes back among the others', the re-identification davis2017_multi asks for.
+  davis16:
+    _target_: airobject_pyg.data.davis.DavisDataset
+    root: ${paths.shared_data}/davis2016_train
+    videos: ${paths.splits_dir}/davis2016_val.txt
 test:
   davis:
     _target_: airobject_pyg.data.davis.DavisDataset
@@ -46,6 +52,7 @@ search:
     reid_threshold: [0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95]
     max_age: [10, 30, 100]
     min_hits: [1, 2, 3]
+    reid_frames: [0, 10, 30]
 association:
   _target_: airobject_pyg.tracking.Association
   overlap: mask
@@ -55,6 +62,7 @@ association:
   reid_threshold: 0.8
   max_age: 30
   min_hits: 1
+  reid_frames: 0
 # DeepSort(...) arguments; empty: its defaults (max_age 30, n_init 3, max_cosine_distance 0.2, ...).
 deepsort: {}
 # Frames kept per object by temporal encoders that cannot stream exactly; objects with fewer keypoints: no graph.

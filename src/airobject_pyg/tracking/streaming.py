@@ -229,6 +229,23 @@ class StreamingDescriber:
                 state.window.popleft()
 
     @torch.no_grad()
+    def merge(self, into: ObjectState, other: ObjectState) -> None:
+        """``into`` absorbs every frame ``other`` has absorbed, as if ``other``'s frames had been added after its own
+        (a tracker found them to be one object): the pooled states and crop sums add (exact: a state is a sum over
+        frames), the last descriptor is ``other``'s, the window is both windows' frames in order, bounded."""
+        if other.pooled is not None:
+            into.pooled = other.pooled.clone() if into.pooled is None else into.pooled + other.pooled
+        for key, total in other.embedding_sums.items():
+            mine = into.embedding_sums.get(key)
+            into.embedding_sums[key] = total.clone() if mine is None else mine + total
+        if other.last_descriptor is not None:
+            into.last_descriptor = other.last_descriptor
+        into.frames += other.frames
+        into.window.extend(other.window)
+        while len(into.window) > self.window:
+            into.window.popleft()
+
+    @torch.no_grad()
     def describe(self, states: list[ObjectState]) -> Tensor:
         """The current unit descriptors ``[len(states), D]`` of objects (each has absorbed a frame that this method
         reads)."""

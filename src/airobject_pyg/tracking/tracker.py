@@ -22,6 +22,14 @@ competes with one within):
    (or boxes), scored and gated as in step 1 (what IoU-only association does for an object that was away);
 3. every mask still left starts a track.
 
+Then, with ``reid_frames > 0``, a second chance for re-identification: an identity seen in at most
+``reid_frames`` frames (a *young* one; from its second frame: its first was compared in step 2) is compared each
+frame, by its descriptor as it grows over its frames, with the identities not seen since it appeared (a track seen
+beside it is another object); one that reaches ``reid_threshold`` (a `gated_assignment` over the pairs that pass)
+takes it in: the older identity goes on from this frame with both tracks' frames in its descriptor
+(`StreamingDescriber.merge`), and the young one's earlier frames keep its id (the tracker is online). A temporal
+descriptor of a few frames describes a returning object better than its first frame does.
+
 ``method`` picks the descriptor (`StreamingDescriber`): ``temporal``, ``single_frame``, ``mean_of_frames``,
 ``floor``, ``crop``, ``crop_masked``; ``method="iou"`` uses none, so its steps 1 and 2 are by the overlap alone:
 the classic mask-IoU association, which compares each mask with the last mask of every object it has seen. A mask
@@ -67,9 +75,10 @@ class TrackStatus(enum.Enum):
     ACTIVE = "active"
     LOST = "lost"
     MEMORY = "memory"
+    MERGED = "merged"  # taken in by an older identity (``reid_frames``); its frames until then keep its id
 
 
-TENTATIVE, ACTIVE, LOST, MEMORY = TrackStatus
+TENTATIVE, ACTIVE, LOST, MEMORY, MERGED = TrackStatus
 
 
 def _in_range(name: str, value, low: float, high: float, integer: bool = False) -> None:
@@ -91,6 +100,8 @@ class Association:
         reid_threshold: Smallest cosine of a step-2 candidate (re-identification), in [-1, 1].
         max_age: Frames a lost track keeps its motion model and its priority before it goes to the memory, >= 0.
         min_hits: Consecutive frames a new track needs to be given an identity, >= 1.
+        reid_frames: Frames a new identity keeps being compared with the identities not seen since it appeared,
+            by its growing descriptor (the module docstring), >= 0; 0: only its first frame is (step 2).
     """
 
     overlap: str = "mask"
@@ -100,6 +111,7 @@ class Association:
     reid_threshold: float = 0.8
     max_age: int = 30
     min_hits: int = 1
+    reid_frames: int = 0
 
     def __post_init__(self) -> None:
         if self.overlap not in OVERLAPS:
@@ -112,6 +124,7 @@ class Association:
         _in_range("reid_threshold", self.reid_threshold, -1.0, 1.0)
         _in_range("max_age", self.max_age, 0, 10**9, integer=True)
         _in_range("min_hits", self.min_hits, 1, 10**9, integer=True)
+        _in_range("reid_frames", self.reid_frames, 0, 10**9, integer=True)
 
 
 @dataclass
@@ -129,6 +142,8 @@ class Track:
         frames: The frames it was seen in after it got its identity.
         boxes: Its mask box ``(x0, y0, x1, y1)`` (inclusive extents, `airobject_pyg.graphs.mask_box`) in each.
         scores: The score that matched it in each (None where it was created or confirmed).
+        born: The frame it was first seen in (as a new track).
+        merged_into: The identity that took it in (status `MERGED`), else 0.
     """
 
     id: int
@@ -141,6 +156,8 @@ class Track:
     frames: list[int] = field(default_factory=list)
     boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
     scores: list[float | None] = field(default_factory=list)
+    born: int = 0
+    merged_into: int = 0
     descriptor: np.ndarray | None = None  # cached [D] float32; None after the state changes
     predicted: BoxMask | None = None  # this frame's predicted mask (step 1)
     predicted_box: tuple[float, float, float, float] | None = None
@@ -155,8 +172,8 @@ class Track:
 @dataclass
 class TrackerStats:
     """What the tracker did: frames, object-frames, identities made, object-frames left untracked (no descriptor
-    and no overlap), object-frames of tentative tracks (id 0), tracks dropped before they were confirmed, and
-    re-identifications (step 2)."""
+    and no overlap), object-frames of tentative tracks (id 0), tracks dropped before they were confirmed,
+    re-identifications (step 2), and young identities taken in by older ones (``reid_frames``)."""
 
     frames: int = 0
     object_frames: int = 0
@@ -165,6 +182,7 @@ class TrackerStats:
     tentative: int = 0
     dropped: int = 0
     reidentified: int = 0
+    merged: int = 0
 
 
 def observe_points(
@@ -429,9 +447,11 @@ class Tracker:
         # Updates: matched tracks, new tracks, and the tracks not seen.
         ids = [0] * len(masks)
         seen = set()
+        placed: dict[int, int] = {}  # id(track) -> its mask this frame
         for i, (track, score) in matched.items():
             self._continue(track, t, masks[i], observations[i] if usable[i] else None, score)
             seen.add(id(track))
+            placed[id(track)] = i
             ids[i] = track.id
             self.stats.tentative += track.id == 0
         for i, mask in enumerate(masks):
@@ -440,16 +460,21 @@ class Tracker:
             if not usable[i]:
                 self.stats.untracked += 1
                 continue
-            track = Track(0, TENTATIVE, mask, BoxKalman(mask.box))
+            track = Track(0, TENTATIVE, mask, BoxKalman(mask.box), born=t)
             if self.method != "iou":
                 self.describer.add(track.state, observations[i])
             self._confirm_if_due(track, t)
             seen.add(id(track))
+            placed[id(track)] = i
             if track.id:
                 ids[i] = track.id
             else:
                 self.tentative.append(track)
                 self.stats.tentative += 1
+        if self.settings.reid_frames and self.method != "iou":
+            for young, old in self._merge_young(t, seen, placed):
+                ids[placed[id(young)]] = old.id
+                seen.add(id(old))
         self._age(seen)
         return ids
 
@@ -510,6 +535,49 @@ class Tracker:
         for r, c in gated_assignment(score - threshold, score >= threshold):
             matched[rows[r]] = (pool[c], float(score[r, c]))
             self.stats.reidentified += 1
+
+    def _merge_young(self, t: int, seen: set[int], placed: dict[int, int]) -> list[tuple[Track, Track]]:
+        """The second chance (``reid_frames``, module docstring): the young identities seen this frame against the
+        identities not seen since each appeared, by descriptor; each pair found merged. Returns the pairs."""
+        young = [
+            k
+            for k in self._by_status[ACTIVE].values()
+            if id(k) in placed and k.hits > 1 and len(k.frames) <= self.settings.reid_frames and k.state.frames
+        ]  # (seen once, it was compared in step 2 by the same descriptor)
+        if not young:
+            return []
+        stored, gallery, _ = self._stored()
+        unseen = [k for k in [*self._by_status[ACTIVE].values(), *self._by_status[LOST].values()] if id(k) not in seen]
+        pool = unseen + stored
+        if not pool:
+            return []
+        parts = [self._describe(unseen)] if unseen else []
+        parts += [gallery] if stored else []
+        score = self._describe(young) @ np.concatenate(parts).T
+        before = np.array([k.frames[-1] for k in pool])
+        threshold = self.settings.reid_threshold
+        candidates = (score >= threshold) & (before[None, :] < np.array([k.born for k in young])[:, None])
+        pairs = [(young[r], pool[c], float(score[r, c])) for r, c in gated_assignment(score - threshold, candidates)]
+        for new, old, cosine in pairs:
+            self._absorb(old, new, t, cosine)
+        return [(new, old) for new, old, _ in pairs]
+
+    def _absorb(self, old: Track, new: Track, t: int, score: float) -> None:
+        """``old`` takes in the young track ``new`` at frame ``t``: its frames (descriptor), its last mask and
+        filter; ``new`` ends (`MERGED`, its frame ``t`` given to ``old``)."""
+        self.describer.merge(old.state, new.state)
+        old.descriptor = None
+        old.mask, old.kalman, old.missed, old.hits = new.mask, new.kalman, 0, old.hits + new.hits
+        if old.status is not ACTIVE:
+            self._move(old, ACTIVE)
+        old.record(t, score)
+        for history in (new.frames, new.boxes, new.scores):
+            history.pop()
+        if not new.frames:  # confirmed this frame (min_hits > 1): its identity was never given out
+            self.tracks.remove(new)
+        self._move(new, MERGED)
+        new.merged_into = old.id
+        self.stats.merged += 1
 
     def _confirm_if_due(self, track: Track, t: int, score: float | None = None) -> None:
         """Give a tentative track its identity once it has been seen in ``min_hits`` frames."""

@@ -37,3 +37,7 @@ association:
   max_age: 30
   # Consecutive frames a new track needs to get an identity (its masks are 0 until then); >= 1.
   min_hits: 1
+  # Frames a new identity keeps being compared, by its descriptor as it grows, with the identities not seen since it
+  # appeared (lost and in the memory), taken in by one that reaches reid_threshold; >= 0 (0: only its first frame,
+  # in step 2).
+  reid_frames: 0
