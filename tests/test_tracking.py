@@ -17,7 +17,7 @@ from conftest import UnitDescriber, compose_config, shared_data
 from conftest import unit_observation as obs
 from PIL import Image
 from test_encoder import delaunay_graph, randomise
-from test_reliability_data import davis_layout
+from test_reliability_data import davis_layout, textured, write_frame
 
 from airobject_pyg import track
 from airobject_pyg.data.davis import DavisDataset, read_annotation
@@ -417,6 +417,7 @@ def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path, tin
 
     val = davis_layout(tmp_path / "val", videos=("a", "b"), frames=6, objects=1)
     test = davis_layout(tmp_path / "test", videos=("c", "d"), frames=6, objects=2)
+    write_frame(test, "d", 6, textured(7), {})  # a frame without objects (DeepSORT's embeddings have no row of it)
     out = tmp_path / "eval"
     overrides = [
         f"checkpoint={checkpoint}",
@@ -585,6 +586,32 @@ def test_the_tracking_benchmark_times_the_track_command_s_tracker(checkpoint, ca
         assert "ms at 20 identities" in out and "video schoolgirls: 2 frames" in out and "method=temporal" in out
         assert out.count("frames/s") == 2 and "update at 2 frames: streaming" in out
         assert ("bf16" in out) == bool(extra)
+
+
+def test_the_track_eval_benchmark_replays_a_setting_both_ways_with_the_same_scores(checkpoint, tmp_path, capsys):
+    """`benchmarks/track_eval.py` on a few real DAVIS frames: both replays timed, their scores checked equal."""
+    bench_file = Path(__file__).resolve().parents[1] / "benchmarks" / "track_eval.py"
+    spec = importlib.util.spec_from_file_location("bench_track_eval", bench_file)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    root = shared_data() / "davis2017_multi"
+    bench.main(
+        [
+            "--checkpoint",
+            str(checkpoint),
+            "--root",
+            str(root),
+            "--every",
+            "15",
+            "--repeats",
+            "1",
+            "--cache-dir",
+            str(tmp_path / "features"),
+        ]
+    )
+    out = capsys.readouterr().out
+    assert "temporal on davis2017_multi, one setting, continuous + revisit, median of 1" in out
+    assert "terms kept:" in out and "recomputed:" in out and "(the same both ways)" in out
 
 
 @pytest.mark.parametrize("d_crop", [0, 1280])

@@ -184,6 +184,6 @@ class EmbeddingCache:
 
     def get(self, frame, order: list) -> list[np.ndarray]:
         """The embeddings of a frame's objects (`airobject_pyg.tracking.evaluation.GroundTruthFrame`), in the
-        order given (true ids)."""
-        table = self._table[frame.key]
+        order given (true ids); a frame without objects has none (it has no rows: its key is not in the table)."""
+        table = self._table.get(frame.key, {})
         return [table[i] for i in order]

@@ -265,6 +265,14 @@ class ObservationCache:
             for t, observed in enumerate(frames):
                 self._cache[(source, name, t)] = {(source, name, obj): o for obj, o in observed.items()}
 
+    def __len__(self) -> int:
+        """Frames observed."""
+        return len(self._cache)
+
+    def observations(self) -> list[FrameObservation]:
+        """Every object-frame's observation."""
+        return [o for frame in self._cache.values() for o in frame.values()]
+
     def get(self, frame: GroundTruthFrame, order: list) -> list[FrameObservation | None]:
         """The observations of a frame's objects, in the order given (true ids)."""
         table = self._cache[frame.key]
