@@ -8,9 +8,9 @@
 `track_eval` computes each frame's observations once (`ObservationCache`) and replays them under every setting of
 its search (45 per method and checkpoint), both protocols. An observation keeps its pooled encoder's terms (for the
 recipe's TCN, its map of the frame) from its first use (`StreamingDescriber.terms`). Timed side by side, one
-setting over both protocols of the set (median of ``--repeats``): "kept", as `track_eval` runs; "recomputed", each
-observation's terms cleared before each replay, as before they were kept (each observation mapped twice a replay:
-for its one-frame query and for the track it joins). The scores of the two must be the same, and are checked.
+setting over both protocols of the set (median of ``--repeats``): "kept", as `track_eval` runs; "recomputed", the
+terms computed at every use, as before they were kept (each observation mapped twice a replay: for its one-frame
+query and for the track it joins). The scores of the two must be the same, and are checked.
 """
 
 from __future__ import annotations
@@ -49,33 +49,36 @@ def main(argv: list[str] | None = None) -> None:
 
     davis = (args.root / "Annotations").is_dir()
     dataset = DavisDataset(args.root, every=args.every) if davis else MotsDataset(args.root)
-    name = args.root.name
+    name = "davis" if davis else "mots"  # track_eval's names for the sets: its feature cache serves
     model = load_model(args.checkpoint, args.method)
     cache = ObservationCache(model.describer, model.builder)
     features = FeatureCache.for_dataset(args.cache_dir, model.backend, name, dataset, crops=model.crops)
     start = time.perf_counter()
     cache.add(features, dataset, source=name)
-    print(f"observations of {len(cache)} frames: {time.perf_counter() - start:.1f} s (once per run)")
+    seconds = time.perf_counter() - start
+    print(f"observations of {len(cache)} frames: {seconds:.1f} s (once a run; features extracted first where missing)")
     truth = ground_truth(dataset, source=name)
     sequences = [protocol_sequences(truth, p) for p in PROTOCOLS]
     make = trackers(model, args.method, Association(), 3)
-    observations = cache.observations()
 
-    def replay(clear: bool) -> tuple[float, list]:
-        if clear:
-            for o in observations:
-                o.terms.clear()
+    describer = model.describer
+
+    def replay(keep: bool) -> tuple[float, list]:
+        if not keep:  # the code before: the terms computed at every use
+            describer.terms = lambda encoder, obs: encoder.terms(obs.stats)
         start = time.perf_counter()
         scores = [evaluate_tracker(make, s, cache.get) for s in sequences]
-        return time.perf_counter() - start, scores
+        seconds = time.perf_counter() - start
+        vars(describer).pop("terms", None)
+        return seconds, scores
 
-    replay(False)  # the first replay computes the terms that "kept" reuses
+    replay(True)  # the first replay computes the terms that "kept" reuses
     times: dict[str, list[float]] = {"kept": [], "recomputed": []}
     scores = {}
     for _ in range(args.repeats):  # in turn, so that both see the same load
-        for name in times:
-            seconds, scores[name] = replay(name == "recomputed")
-            times[name].append(seconds)
+        for kind in times:
+            seconds, scores[kind] = replay(kind == "kept")
+            times[kind].append(seconds)
     if scores["kept"] != scores["recomputed"]:
         raise SystemExit(f"the scores differ: {scores}")
     kept, recomputed = (statistics.median(times[k]) for k in ("kept", "recomputed"))

@@ -11,7 +11,7 @@ every setting tried. Prints a markdown table, then writes ``tracking.json`` into
 checked before a video is read (`airobject_pyg.checks.check_track_eval_config`); ``conf/track_eval.yaml`` has the
 options.
 
-A run of the three methods of three checkpoints takes most of an hour on 2 CPU cores, so each finished method (and
+A run of every method with three checkpoints takes about an hour on 2 CPU cores, so each finished method (and
 each checkpoint of one) is kept in ``tracking.partial.json`` as it ends (`Partial`): the same command in the same
 folder goes on from there, with the same settings only (the methods may differ).
 """

@@ -269,10 +269,6 @@ class ObservationCache:
         """Frames observed."""
         return len(self._cache)
 
-    def observations(self) -> list[FrameObservation]:
-        """Every object-frame's observation."""
-        return [o for frame in self._cache.values() for o in frame.values()]
-
     def get(self, frame: GroundTruthFrame, order: list) -> list[FrameObservation | None]:
         """The observations of a frame's objects, in the order given (true ids)."""
         table = self._cache[frame.key]

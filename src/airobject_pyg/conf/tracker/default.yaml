@@ -20,7 +20,7 @@ device: cpu
 bf16: false
 # The association (airobject_pyg.tracking.tracker: the tracks seen last frame by a fused, gated score of overlap
 # and cosine; then lost tracks and the memory by descriptor alone; then new tracks). The values are those
-# track_eval chose for method=crop_masked on mots_0005 (README, Tracking).
+# track_eval chose for method=crop_masked on mots_0005 and the DAVIS-2016 validation videos (README, Tracking).
 association:
   _target_: airobject_pyg.tracking.Association
   # Overlap with a track's predicted mask (mask: its last mask moved by its Kalman filter) or box (box).
@@ -28,7 +28,7 @@ association:
   # Step 1 (tracks seen last frame): a pair is a candidate where overlap >= iou_gate (in (0, 1]) and
   # cosine >= cosine_gate (in [-1, 1]); score = iou_weight * overlap + (1 - iou_weight) * cosine.
   iou_gate: 0.3
-  cosine_gate: 0.0
+  cosine_gate: 0.5
   iou_weight: 0.5
   # Step 2 (re-identification, descriptor alone; method=iou: overlap with the last mask >= iou_gate): a pair is a
   # candidate where cosine >= reid_threshold, in [-1, 1].
