@@ -20,19 +20,20 @@ device: cpu
 bf16: false
 # The association (airobject_pyg.tracking.tracker: the tracks seen last frame by a fused, gated score of overlap
 # and cosine; then lost tracks and the memory by descriptor alone; then new tracks). The values are those
-# track_eval chose for method=crop_masked on mots_0005 and the DAVIS-2016 validation videos (README, Tracking).
+# track_eval chose for method=temporal, the default, on mots_0005 and the DAVIS-2016 validation videos (seeds 0 and
+# 2 of the real recipe; README, Tracking, has every method's: give another method's as association.* overrides).
 association:
   _target_: airobject_pyg.tracking.Association
   # Overlap with a track's predicted mask (mask: its last mask moved by its Kalman filter) or box (box).
   overlap: mask
   # Step 1 (tracks seen last frame): a pair is a candidate where overlap >= iou_gate (in (0, 1]) and
   # cosine >= cosine_gate (in [-1, 1]); score = iou_weight * overlap + (1 - iou_weight) * cosine.
-  iou_gate: 0.3
-  cosine_gate: 0.5
-  iou_weight: 0.5
+  iou_gate: 0.5
+  cosine_gate: -1.0
+  iou_weight: 0.25
   # Step 2 (re-identification, descriptor alone; method=iou: overlap with the last mask >= iou_gate): a pair is a
   # candidate where cosine >= reid_threshold, in [-1, 1].
-  reid_threshold: 0.8
+  reid_threshold: 0.5
   # Frames a lost track keeps its motion model and its priority before it goes to the memory; >= 0.
   max_age: 30
   # Consecutive frames a new track needs to get an identity (its masks are 0 until then); >= 1.
