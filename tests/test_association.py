@@ -227,6 +227,24 @@ def test_a_young_identity_is_taken_in_by_the_one_its_growing_descriptor_finds():
     assert old.state.frames == 3 and old.kalman is not None
 
 
+def test_a_track_confirmed_and_taken_in_in_one_frame_never_gives_out_its_identity():
+    """With ``min_hits=2`` a returning object is tentative (id 0) for a frame; confirmed, its 2-frame descriptor finds
+    the old identity in the same frame: the old id is given, the new one never appears."""
+    known = Tracker(
+        MeanDescriber(),
+        None,
+        None,
+        method="mean_of_frames",
+        association=Association(reid_threshold=0.9, max_age=0, min_hits=2, reid_frames=5),
+    )
+    assert [known.assign([box_mask(0)], [obs(E[0])])[0] for _ in range(2)] == [0, 1]
+    assert known.assign([], []) == []
+    assert known.assign([box_mask(40)], [obs(RETURNING)]) == [0]
+    assert known.assign([box_mask(40)], [obs(E[0])]) == [1]
+    assert known.stats.merged == 1 and list(known.summary()) == ["1"]
+    assert known.summary()["1"]["frames"] == [1, 4]
+
+
 def test_a_young_identity_is_never_taken_in_by_one_seen_beside_it():
     """An identity seen in a frame after the young one appeared is another object, whatever the cosine."""
     known = growing(5)
