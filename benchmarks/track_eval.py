@@ -6,7 +6,7 @@
 ``--root``: a MOTSChallenge folder (the default, `track_eval`'s val set) or a DAVIS-layout one (``Annotations/``).
 
 `track_eval` computes each frame's observations once (`ObservationCache`) and replays them under every setting of
-its search (45 per method and checkpoint), both protocols. An observation keeps its pooled encoder's terms (for the
+its search (43-49 per method and checkpoint), both protocols. An observation keeps its pooled encoder's terms (for the
 recipe's TCN, its map of the frame) from its first use (`StreamingDescriber.terms`). Timed side by side, one
 setting over both protocols of the set (median of ``--repeats``): "kept", as `track_eval` runs; "recomputed", the
 terms computed at every use, as before they were kept (each observation mapped twice a replay: for its one-frame
@@ -66,11 +66,12 @@ def main(argv: list[str] | None = None) -> None:
     def replay(keep: bool) -> tuple[float, list]:
         if not keep:  # the code before: the terms computed at every use
             describer.terms = lambda encoder, obs: encoder.terms(obs.stats)
-        start = time.perf_counter()
-        scores = [evaluate_tracker(make, s, cache.get) for s in sequences]
-        seconds = time.perf_counter() - start
-        vars(describer).pop("terms", None)
-        return seconds, scores
+        try:
+            start = time.perf_counter()
+            scores = [evaluate_tracker(make, s, cache.get) for s in sequences]
+            return time.perf_counter() - start, scores
+        finally:
+            vars(describer).pop("terms", None)
 
     replay(True)  # the first replay computes the terms that "kept" reuses
     times: dict[str, list[float]] = {"kept": [], "recomputed": []}
