@@ -275,6 +275,27 @@ def test_the_iou_baseline_compares_with_the_last_mask_of_every_object_it_has_see
     assert iou.assign([box_mask(21), box_mask(1)], [None, None]) == [2, 1]  # back where it left
 
 
+def test_a_track_whose_mask_jumps_past_step_1s_gate_is_kept_by_step_2s_overlap_gate():
+    """``reid_iou_gate``: a mask moved 3 px (IoU 18 / 54 with its last mask, under ``iou_gate`` 0.5) whose descriptor
+    is unlike its past (cosine 0 < 0.9) starts a new identity unless step 2's overlap gate lets it continue."""
+    for reid_iou_gate, expected in ((None, 2), (0.5, 2), (0.3, 1)):
+        jumping = tracker(iou_gate=0.5, cosine_gate=-1.0, reid_threshold=0.9, reid_iou_gate=reid_iou_gate)
+        assert jumping.assign([box_mask(0)], [obs(E[0])]) == [1]
+        assert jumping.assign([box_mask(3)], [obs(E[1])]) == [expected]
+    # The same for IoU-only association, which has no descriptor for step 2.
+    for reid_iou_gate, expected in ((None, 2), (0.3, 1)):
+        iou = tracker("iou", iou_gate=0.5, reid_iou_gate=reid_iou_gate)
+        assert iou.assign([box_mask(0)], [None]) == [1]
+        assert iou.assign([box_mask(3)], [None]) == [expected]
+    # A pair of another object that overlaps less than the gate still starts its own identity.
+    two = tracker(iou_gate=0.5, cosine_gate=-1.0, reid_threshold=0.9, reid_iou_gate=0.3)
+    assert two.assign([box_mask(0)], [obs(E[0])]) == [1]
+    assert two.assign([box_mask(5)], [obs(E[1])]) == [2]  # IoU 6 / 66
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="reid_iou_gate must be"):
+            Association(reid_iou_gate=bad)
+
+
 def test_a_mask_without_a_descriptor_continues_by_overlap_but_starts_nothing():
     known = tracker(reid_threshold=0.9)
     assert known.assign([box_mask(0)], [obs(E[0])]) == [1]

@@ -427,6 +427,8 @@ def _check_association(cfg: DictConfig, key: str = "association") -> None:
     _number(cfg, f"{key}.cosine_gate", -1.0, 1.0)
     _number(cfg, f"{key}.iou_weight", 0.0, 1.0)
     _number(cfg, f"{key}.reid_threshold", -1.0, 1.0)
+    if OmegaConf.select(cfg, f"{key}.reid_iou_gate") is not None:
+        _number(cfg, f"{key}.reid_iou_gate", 0.0, 1.0, above=True)
     _positive(cfg, f"{key}.max_age", minimum=0)
     _positive(cfg, f"{key}.min_hits")
     _positive(cfg, f"{key}.reid_frames", minimum=0)

@@ -54,7 +54,7 @@ log = logging.getLogger("airobject_pyg.track_eval")
 PARTIAL = "tracking.partial.json"
 """The rows finished so far, beside ``tracking.json`` until that is written."""
 
-IOU_SETTINGS = ("overlap", "iou_gate", "max_age", "min_hits")
+IOU_SETTINGS = ("overlap", "iou_gate", "reid_iou_gate", "max_age", "min_hits")
 """What ``method=iou`` reads of the association (the rest is about descriptors)."""
 
 

@@ -40,7 +40,7 @@ segments: 3
 # The settings search: from `association`, each setting in turn takes the value of its list that scores best
 # (mean HOTA over the val sets and both protocols; settings that make more than identities_per_object identities per
 # object on a val set rank below all others), the others held; `rounds` passes over them. method=iou searches
-# overlap, iou_gate, max_age and min_hits only.
+# overlap, iou_gate, reid_iou_gate, max_age and min_hits only.
 search:
   rounds: 2
   identities_per_object: 2.0
@@ -50,6 +50,7 @@ search:
     iou_weight: [0.25, 0.5, 0.75, 1.0]
     cosine_gate: [-1.0, 0.0, 0.3, 0.5, 0.7]
     reid_threshold: [0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95]
+    reid_iou_gate: [null, 0.1, 0.2, 0.3]
     max_age: [10, 30, 100]
     min_hits: [1, 2, 3]
     reid_frames: [0, 10, 30]
@@ -60,6 +61,7 @@ association:
   cosine_gate: 0.0
   iou_weight: 0.5
   reid_threshold: 0.8
+  reid_iou_gate: null
   max_age: 30
   min_hits: 1
   reid_frames: 0

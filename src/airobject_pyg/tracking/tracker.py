@@ -19,7 +19,9 @@ competes with one within):
 2. re-identification of the masks left by the other tracks with an identity: first by descriptor alone (the
    mask's one-frame descriptor against the track's stored one), lost tracks first, then the memory, a candidate
    where ``cosine >= reid_threshold`` (gain: the cosine above it); then by the overlap with their last masks
-   (or boxes), scored and gated as in step 1 (what IoU-only association does for an object that was away);
+   (or boxes), scored and gated as in step 1 but with the overlap gate ``reid_iou_gate`` (``iou_gate`` when
+   None): what IoU-only association does for an object that was away, and the last chance of a track of the last
+   frame whose mask changed more than step 1's gate allows (a jump, a turn) and whose descriptor did not find it;
 3. every mask still left starts a track.
 
 Then, with ``reid_frames > 0``, a second chance for re-identification: an identity seen in at most
@@ -98,6 +100,8 @@ class Association:
         cosine_gate: Smallest cosine of a step-1 candidate, in [-1, 1] (-1: no appearance gate).
         iou_weight: The overlap's weight in the step-1 score, in [0, 1].
         reid_threshold: Smallest cosine of a step-2 candidate (re-identification), in [-1, 1].
+        reid_iou_gate: Smallest overlap of a candidate in step 2's overlap part (the tracks left, against their
+            last masks or boxes), in (0, 1]; None: ``iou_gate``.
         max_age: Frames a lost track keeps its motion model and its priority before it goes to the memory, >= 0.
         min_hits: Consecutive frames a new track needs to be given an identity, >= 1.
         reid_frames: Frames a new identity keeps being compared with the identities not seen since it appeared,
@@ -109,6 +113,7 @@ class Association:
     cosine_gate: float = 0.0
     iou_weight: float = 0.5
     reid_threshold: float = 0.8
+    reid_iou_gate: float | None = None
     max_age: int = 30
     min_hits: int = 1
     reid_frames: int = 0
@@ -122,6 +127,10 @@ class Association:
         _in_range("cosine_gate", self.cosine_gate, -1.0, 1.0)
         _in_range("iou_weight", self.iou_weight, 0.0, 1.0)
         _in_range("reid_threshold", self.reid_threshold, -1.0, 1.0)
+        if self.reid_iou_gate is not None:
+            _in_range("reid_iou_gate", self.reid_iou_gate, 0.0, 1.0)
+            if self.reid_iou_gate == 0:
+                raise ValueError("reid_iou_gate must be > 0 (a pair that does not overlap is no continuation), got 0")
         _in_range("max_age", self.max_age, 0, 10**9, integer=True)
         _in_range("min_hits", self.min_hits, 1, 10**9, integer=True)
         _in_range("reid_frames", self.reid_frames, 0, 10**9, integer=True)
@@ -429,7 +438,7 @@ class Tracker:
         self._match(active + self.tentative, masks, queries, usable, matched, predicted=True)
 
         # 2. re-identification by descriptor alone: lost tracks (and those of step 1 left unmatched), then the
-        # memory; then by the overlap with their last masks (the IoU baseline's memory), gated as in step 1.
+        # memory; then by the overlap with their last masks (the IoU baseline's memory), gated by reid_iou_gate.
         stored, gallery, boxes = self._stored()
         if queries is not None:
             taken = {id(k) for k, _ in matched.values()}
@@ -442,7 +451,8 @@ class Tracker:
             unseen = [k for k in active + lost if id(k) not in taken] + [
                 stored[c] for c in near if id(stored[c]) not in taken
             ]
-            self.stats.reidentified += self._match(unseen, masks, queries, usable, matched, predicted=False)
+            gate = self.settings.iou_gate if self.settings.reid_iou_gate is None else self.settings.reid_iou_gate
+            self.stats.reidentified += self._match(unseen, masks, queries, usable, matched, predicted=False, gate=gate)
 
         # Updates: matched tracks, new tracks, and the tracks not seen.
         ids = [0] * len(masks)
@@ -486,10 +496,11 @@ class Tracker:
         usable: list[bool],
         matched: dict[int, tuple[Track, float]],
         predicted: bool,
+        gate: float | None = None,
     ) -> int:
         """Steps 1 and the last of 2: the masks not matched yet against ``tracks`` by the overlap with their
-        predicted (or last) masks or boxes and, where both sides have descriptors, the fused score gated by the
-        cosine; adds the matches, returns their number."""
+        predicted (or last) masks or boxes (a candidate from ``gate``, default ``iou_gate``) and, where both sides
+        have descriptors, the fused score gated by the cosine; adds the matches, returns their number."""
         rows = [i for i, m in enumerate(masks) if i not in matched and m.area]
         if not tracks or not rows:
             return 0
@@ -499,7 +510,7 @@ class Tracker:
             overlap = box_iou(np.array([masks[i].box for i in rows]), np.array(boxes))
         else:
             overlap = mask_iou([masks[i] for i in rows], [k.predicted if predicted else k.mask for k in tracks])
-        candidates = overlap >= s.iou_gate
+        candidates = overlap >= (s.iou_gate if gate is None else gate)
         score = overlap
         described = [r for r, i in enumerate(rows) if usable[i]]
         cols = np.flatnonzero(candidates[described].any(0)) if described else []

@@ -31,9 +31,13 @@ association:
   iou_gate: 0.5
   cosine_gate: -1.0
   iou_weight: 0.25
-  # Step 2 (re-identification, descriptor alone; method=iou: overlap with the last mask >= iou_gate): a pair is a
-  # candidate where cosine >= reid_threshold, in [-1, 1].
+  # Step 2 (re-identification, descriptor alone; method=iou: overlap with the last mask >= reid_iou_gate): a pair
+  # is a candidate where cosine >= reid_threshold, in [-1, 1].
   reid_threshold: 0.5
+  # Step 2, last part: the tracks still left (seen last frame, lost, in the memory near the mask) against their
+  # last masks (boxes) by the score of step 1, a candidate where overlap >= reid_iou_gate (in (0, 1]; null:
+  # iou_gate): an object that was away, or whose mask changed more than step 1's gate allows.
+  reid_iou_gate: null
   # Frames a lost track keeps its motion model and its priority before it goes to the memory; >= 0.
   max_age: 30
   # Consecutive frames a new track needs to get an identity (its masks are 0 until then); >= 1.
