@@ -225,6 +225,7 @@ def test_a_young_identity_is_taken_in_by_the_one_its_growing_descriptor_finds():
     assert young.status is TrackStatus.MERGED and young.merged_into == 1 and old.status is TrackStatus.ACTIVE
     assert known.summary()["2"]["frames"] == [2] and known.summary()["1"]["frames"] == [0, 3]
     assert old.state.frames == 3 and old.kalman is not None
+    assert all(young.id not in tracks for tracks in known._by_status.values())  # it ends: no frame visits it
 
 
 def test_a_track_confirmed_and_taken_in_in_one_frame_never_gives_out_its_identity():

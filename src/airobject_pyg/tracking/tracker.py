@@ -284,7 +284,8 @@ class Tracker:
         self.tentative: list[Track] = []
         self.stats = TrackerStats()
         self._t = 0
-        self._by_status: dict[TrackStatus, dict[int, Track]] = {s: {} for s in TrackStatus if s is not TENTATIVE}
+        # The tracks of the statuses a frame visits, by id (tentative ones are in a list; merged ones end).
+        self._by_status: dict[TrackStatus, dict[int, Track]] = {s: {} for s in (ACTIVE, LOST, MEMORY)}
         self._memory: tuple[int, list[Track], np.ndarray | None, np.ndarray] | None = None  # version, stacked
         self._memory_version = 0
 
@@ -390,12 +391,13 @@ class Tracker:
 
     def _move(self, track: Track, status: TrackStatus) -> None:
         """Change a track's status (the tracks are kept by status, so a frame visits the ones it needs)."""
-        if track.status is not TENTATIVE:
+        if track.status in self._by_status:
             del self._by_status[track.status][track.id]
         if MEMORY in (track.status, status):
             self._memory_version += 1
         track.status = status
-        self._by_status[status][track.id] = track
+        if status in self._by_status:
+            self._by_status[status][track.id] = track
 
     def _stored(self) -> tuple[list[Track], np.ndarray | None, np.ndarray]:
         """The memory's tracks, their stacked descriptors and last boxes ``[N, 4]``, rebuilt only when a track
