@@ -675,6 +675,10 @@ def test_track_eval_checks_annotations_and_its_folder_before_work(
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "search.values.iou_gate=[0,0.5]"))
     with pytest.raises(ConfigError, match=r"search.values.speed: not an association setting"):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "+search.values.speed=[1]"))
+    with pytest.raises(ConfigError, match=r"search.last: 'speed' is not an association setting"):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "search.last=[reid_frames,speed]"))
+    with pytest.raises(ConfigError, match=r"search.last must be a list of association settings, got 'reid_frames'"):
+        track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt, "search.last=reid_frames"))
     match = r"method=crop needs crop embeddings: features with crops .* but features=sift has none"
     with pytest.raises(ConfigError, match=match):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, "features=sift", "methods=[crop]"))

@@ -411,6 +411,42 @@ def test_track_eval_table_gives_the_sample_std_over_checkpoints():
     assert rows[1] == "| iou | test | 60.0 | 40.0 | 56.0 | 16 / 10 | 60.0 | 40.0 | 56.0 | 16 / 10 |"
 
 
+GATES = [0.1, 0.2, 0.3, 0.5]
+
+
+def test_the_settings_search_passes_until_nothing_changes_and_searches_the_fallbacks_last():
+    """Known answers for `track_eval.choose`. A chain that needs three passes (score ``a + b`` where the two indices
+    differ by at most one): one pass ends at (1, 2), more passes at (3, 3). A trap: ``reid_iou_gate`` 0.2 lifts the
+    start from 1 to 3 but holds ``iou_gate`` where it is, whose best (0.1) scores 5 with ``reid_iou_gate`` null:
+    searched at once, reid_iou_gate first, the search ends at 3; searched last, at 5."""
+    from airobject_pyg import track_eval
+
+    def chain(a: Association) -> float:
+        i, j = GATES.index(a.iou_gate), GATES.index(a.reid_iou_gate)
+        return i + j if abs(i - j) <= 1 else -1.0
+
+    start = Association(iou_gate=0.1, reid_iou_gate=0.1)
+    values = {"iou_gate": GATES, "reid_iou_gate": GATES}
+    one, _ = track_eval.choose(chain, start, values, rounds=1)
+    assert (one.iou_gate, one.reid_iou_gate) == (0.2, 0.3)
+    calls = []
+    settled, tried = track_eval.choose(lambda a: calls.append(a) or chain(a), start, values, rounds=10)
+    # Each setting scored once: 4 + 3 in the first pass, 3 + 2 in the second, 2 in the third (which changes nothing).
+    assert (settled.iou_gate, settled.reid_iou_gate) == (0.5, 0.5) and len(calls) == len(tried) == 14
+
+    trap = {(0.3, None): 1.0, (0.3, 0.2): 3.0, (0.1, None): 5.0}
+
+    def trapped(a: Association) -> float:
+        return trap.get((a.iou_gate, a.reid_iou_gate), 0.0)
+
+    start = Association(iou_gate=0.3)
+    values = {"reid_iou_gate": [None, 0.1, 0.2, 0.3], "iou_gate": GATES}
+    at_once, _ = track_eval.choose(trapped, start, values, rounds=4)
+    assert (at_once.iou_gate, at_once.reid_iou_gate) == (0.3, 0.2)
+    last, _ = track_eval.choose(trapped, start, values, rounds=4, last=("reid_iou_gate",))
+    assert (last.iou_gate, last.reid_iou_gate) == (0.1, None)
+
+
 def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path, tiny_home):
     needs_trackeval()
     from airobject_pyg import memory, track_eval

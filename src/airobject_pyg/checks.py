@@ -593,11 +593,17 @@ def _sets(cfg: DictConfig) -> dict[str, dict[str, Any]]:
 
 
 def _search(cfg: DictConfig) -> None:
-    """The settings search: ``rounds`` >= 1, ``identities_per_object`` > 0, every value a valid `Association`
-    setting."""
+    """The settings search: ``rounds`` >= 1, ``identities_per_object`` > 0, ``last`` a list of setting names, every
+    value a valid `Association` setting."""
     _positive(cfg, "search.rounds")
     _number(cfg, "search.identities_per_object", 0, above=True)
     names = {f.name for f in dataclasses.fields(Association)}
+    last = OmegaConf.select(cfg, "search.last", default=[])
+    if not (OmegaConf.is_list(last) or isinstance(last, list)):
+        raise ConfigError(f"search.last must be a list of association settings, got {resolved(last)!r}")
+    for name in last:
+        if name not in names:
+            raise ConfigError(f"search.last: {name!r} is not an association setting (settings: {sorted(names)})")
     for name, values in (OmegaConf.select(cfg, "search.values") or {}).items():
         if name not in names:
             raise ConfigError(f"search.values.{name}: not an association setting (settings: {sorted(names)})")

@@ -58,15 +58,21 @@ IOU_SETTINGS = ("overlap", "iou_gate", "reid_iou_gate", "max_age", "min_hits")
 """What ``method=iou`` reads of the association (the rest is about descriptors)."""
 
 
-def choose(score, start: Association, values: dict[str, list], rounds: int) -> tuple[Association, dict]:
+def choose(
+    score, start: Association, values: dict[str, list], rounds: int, last: tuple[str, ...] = ()
+) -> tuple[Association, dict]:
     """Coordinate search: each setting in turn takes the value of its list that scores best (ties: the earlier),
-    the others held, for ``rounds`` passes; each setting tried once (cached).
+    the others held, pass after pass until a pass changes nothing or ``rounds`` passes are done; each setting tried
+    once (cached). The settings named in ``last`` are searched only after the others have settled, and the same way:
+    they can refine the choice of the others, never steer it (the result scores at least what the others' search
+    alone gives; a greedy search of every setting at once can end lower, in another local optimum).
 
     Args:
         score: ``score(association)``, anything ordered (larger is better).
         start: The first settings.
         values: Setting name -> values to try.
-        rounds: Passes over the settings.
+        rounds: Passes at most over each group of settings.
+        last: Settings searched after the others.
 
     Returns:
         The chosen settings and every settings' score tried (by their values as a tuple).
@@ -80,10 +86,16 @@ def choose(score, start: Association, values: dict[str, list], rounds: int) -> t
         return tried[key]
 
     best = start
-    for _ in range(rounds):
-        for name, options in values.items():
-            candidates = [dataclasses.replace(best, **{name: v}) for v in options]
-            best = max([best, *candidates], key=measured)
+    first = {name: options for name, options in values.items() if name not in last}
+    later = {name: values[name] for name in last if name in values}
+    for group in (first, later):
+        for _ in range(rounds):
+            before = best
+            for name, options in group.items():
+                candidates = [dataclasses.replace(best, **{name: v}) for v in options]
+                best = max([best, *candidates], key=measured)
+            if best == before:
+                break
     return best, tried
 
 
@@ -191,7 +203,8 @@ def evaluate_method(cfg: DictConfig, method: str, model: TrackingModel | None, c
         return few, float(np.mean([r["HOTA"] for r in scores]))
 
     values = {k: list(v) for k, v in cfg.search["values"].items() if method != "iou" or k in IOU_SETTINGS}
-    chosen, tried = choose(val_score, instantiate(cfg.association), values, cfg.search.rounds)
+    last = tuple(OmegaConf.select(cfg, "search.last", default=[]))
+    chosen, tried = choose(val_score, instantiate(cfg.association), values, cfg.search.rounds, last)
     return {
         "chosen": dataclasses.asdict(chosen),
         "settings_tried": len(tried),

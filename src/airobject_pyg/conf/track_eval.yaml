@@ -39,10 +39,13 @@ test:
 segments: 3
 # The settings search: from `association`, each setting in turn takes the value of its list that scores best
 # (mean HOTA over the val sets and both protocols; settings that make more than identities_per_object identities per
-# object on a val set rank below all others), the others held; `rounds` passes over them. method=iou searches
-# overlap, iou_gate, reid_iou_gate, max_age and min_hits only.
+# object on a val set rank below all others), the others held; pass after pass until one changes nothing, `rounds`
+# passes at most. The settings in `last` (the fallbacks) are searched the same way after the others have settled,
+# so they refine a choice and never steer it. method=iou searches overlap, iou_gate, reid_iou_gate, max_age and
+# min_hits only.
 search:
-  rounds: 2
+  rounds: 4
+  last: [reid_iou_gate, reid_frames]
   identities_per_object: 2.0
   values:
     overlap: [mask, box]
