@@ -20,8 +20,9 @@ device: cpu
 bf16: false
 # The association (airobject_pyg.tracking.tracker: the tracks seen last frame by a fused, gated score of overlap
 # and cosine; then lost tracks and the memory by descriptor alone; then new tracks). The values are those
-# track_eval chose for method=temporal, the default, on mots_0005 and the DAVIS-2016 validation videos (seeds 0 and
-# 2 of the real recipe; README, Tracking, has every method's: give another method's as association.* overrides).
+# track_eval chose for method=temporal, the default, on mots_0005 and the DAVIS-2016 validation videos (seed 2 of
+# the real recipe, and seed 0 in the run before; README, Tracking, has every method's: give another method's as
+# association.* overrides).
 association:
   _target_: airobject_pyg.tracking.Association
   # Overlap with a track's predicted mask (mask: its last mask moved by its Kalman filter) or box (box).
