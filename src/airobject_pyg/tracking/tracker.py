@@ -90,6 +90,12 @@ def _in_range(name: str, value, low: float, high: float, integer: bool = False) 
         raise ValueError(f"{name} must be {kind} in [{low}, {high}], got {value!r}")
 
 
+def _overlap_gate(name: str, value) -> None:
+    _in_range(name, value, 0.0, 1.0)
+    if value == 0:
+        raise ValueError(f"{name} must be > 0 (a pair that does not overlap is no continuation), got 0")
+
+
 @dataclass(frozen=True)
 class Association:
     """The association's settings (see the module docstring), each a config value (``conf/tracker/default.yaml``).
@@ -121,16 +127,12 @@ class Association:
     def __post_init__(self) -> None:
         if self.overlap not in OVERLAPS:
             raise ValueError(f"overlap must be one of {OVERLAPS}, got {self.overlap!r}")
-        _in_range("iou_gate", self.iou_gate, 0.0, 1.0)
-        if self.iou_gate == 0:
-            raise ValueError("iou_gate must be > 0 (a pair that does not overlap is no continuation), got 0")
+        _overlap_gate("iou_gate", self.iou_gate)
         _in_range("cosine_gate", self.cosine_gate, -1.0, 1.0)
         _in_range("iou_weight", self.iou_weight, 0.0, 1.0)
         _in_range("reid_threshold", self.reid_threshold, -1.0, 1.0)
         if self.reid_iou_gate is not None:
-            _in_range("reid_iou_gate", self.reid_iou_gate, 0.0, 1.0)
-            if self.reid_iou_gate == 0:
-                raise ValueError("reid_iou_gate must be > 0 (a pair that does not overlap is no continuation), got 0")
+            _overlap_gate("reid_iou_gate", self.reid_iou_gate)
         _in_range("max_age", self.max_age, 0, 10**9, integer=True)
         _in_range("min_hits", self.min_hits, 1, 10**9, integer=True)
         _in_range("reid_frames", self.reid_frames, 0, 10**9, integer=True)
