@@ -6,6 +6,7 @@ Each refusal is checked to come before any frame is tracked (`no_frames`) and to
 from __future__ import annotations
 
 import ast
+import dataclasses
 import errno
 import json
 import logging
@@ -34,7 +35,7 @@ from airobject_pyg.data.davis import DavisDataset
 from airobject_pyg.data.pretrain.sources import UnlabelledVideos
 from airobject_pyg.data.video import DatasetError
 from airobject_pyg.io import STALE_TMP_SECONDS, leftovers
-from airobject_pyg.tracking import Tracker
+from airobject_pyg.tracking import Association, Tracker
 from airobject_pyg.tracking.evaluation import ground_truth
 from airobject_pyg.tracking.factory import load_model, make_tracker
 from airobject_pyg.tracking.memory import MemoryFileError, ObjectMemory
@@ -690,6 +691,81 @@ def test_track_eval_checks_annotations_and_its_folder_before_work(
     read_only(tmp_path / "run")
     with pytest.raises(ConfigError, match=r"run folder \(paths\.output_dir\) .*run cannot be written"):
         track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpt))
+
+
+def test_track_eval_with_the_settings_of_an_earlier_run_searches_nothing_and_refuses_what_does_not_fit(
+    checkpoint, tmp_path, tiny_home, monkeypatch
+):
+    """``chosen=<tracking.json>``: each method, and each checkpoint of one, tracks with the settings chosen there (the
+    val sets may be left out); a file without a method's row, with other checkpoints, or with settings missing or out
+    of range is refused before any video is read."""
+    scores = {"HOTA": 50.0, "AssA": 40.0, "DetA": 60.0, "IDF1": 55.0, "identities": 3, "objects": 2}
+    monkeypatch.setattr(track_eval, "evaluate_tracker", lambda *a, **k: dict(scores))
+    monkeypatch.setattr(track_eval, "choose", lambda *a: pytest.fail("a setting was searched"))
+    used = []
+    trackers = track_eval.trackers
+    monkeypatch.setattr(
+        track_eval, "trackers", lambda m, method, a, k: used.append((method, a)) or trackers(m, method, a, k)
+    )
+    val = davis_layout(tmp_path / "val", videos=("a",), frames=4, objects=1)
+    iou = dataclasses.asdict(Association(iou_gate=0.2, max_age=10))
+    seeds = [dataclasses.asdict(Association(reid_threshold=t)) for t in (0.6, 0.7)]
+    earlier = {
+        "chosen_on": "mean HOTA over val/continuous, val/revisit",
+        "methods": {
+            "iou": {"chosen": iou},
+            "temporal": {"seeds": [{"checkpoint": str(checkpoint), "chosen": c} for c in seeds]},
+        },
+    }
+    path = tmp_path / "earlier.json"
+    path.write_text(json.dumps(earlier))
+    ckpts = f"checkpoint=[{checkpoint},{checkpoint}]"
+    results = track_eval.main(eval_config(tmp_path, tiny_home, val, val, ckpts, f"chosen={path}", "~val"))
+    assert used == [
+        ("iou", Association(**iou)),
+        ("temporal", Association(**seeds[0])),
+        ("temporal", Association(**seeds[1])),
+    ]
+    assert results["sets"] == {"val": [], "test": ["test"]} and results["chosen_on"].endswith(f"(in {path})")
+    assert [s["chosen"] for s in results["methods"]["temporal"]["seeds"]] == seeds
+    assert sorted(results["methods"]["iou"]["scores"]) == ["test/continuous", "test/revisit"]
+
+    monkeypatch.setattr(track_eval, "load_model", lambda *a, **k: pytest.fail("the model was read before the refusal"))
+
+    def refused(match, record=None, *overrides):
+        path.write_text(record if isinstance(record, str) else json.dumps(record))
+        with pytest.raises(ConfigError, match=match):
+            track_eval.main(
+                eval_config(tmp_path, tiny_home, val, val, ckpts, f"chosen={path}", "overwrite=true", *overrides)
+            )
+
+    refused(r"chosen=.*earlier.json: not a readable tracking.json \(JSONDecodeError", '{"methods": {')
+    refused(
+        r"has no temporal row \(it has \['iou'\]\): drop it from methods",
+        {**earlier, "methods": {"iou": {"chosen": iou}}},
+    )
+    one_seed = {**earlier["methods"], "temporal": {"seeds": earlier["methods"]["temporal"]["seeds"][:1]}}
+    refused(r"temporal has settings for 1 checkpoints, this run has 2", {**earlier, "methods": one_seed})
+    other = {**earlier["methods"], "temporal": {"seeds": [{"checkpoint": "other.ckpt", "chosen": c} for c in seeds]}}
+    refused(r"temporal's settings 0 were chosen for checkpoint other.ckpt, not ", {**earlier, "methods": other})
+    sha = {
+        **earlier["methods"],
+        "temporal": {
+            "seeds": [{"checkpoint": str(checkpoint), "checkpoint_sha1": "0" * 40, "chosen": c} for c in seeds]
+        },
+    }
+    refused(r"temporal's settings 0 were chosen for checkpoint", {**earlier, "methods": sha})
+    partial = {k: v for k, v in iou.items() if k != "reid_iou_gate"}
+    refused(
+        r"chosen=.*, iou: the settings must be every one of .*reid_iou_gate",
+        {**earlier, "methods": {**earlier["methods"], "iou": {"chosen": partial}}},
+    )
+    bad = {**iou, "iou_gate": 0}
+    refused(
+        r"chosen=.*, iou: chosen.iou_gate must be a number in \(0.0, 1.0\], got 0",
+        {**earlier, "methods": {**earlier["methods"], "iou": {"chosen": bad}}},
+    )
+    refused(r"val must map set names to datasets", earlier, "chosen=null", "~val")
 
 
 def test_a_video_whose_annotations_hold_no_object_is_named(tmp_path):

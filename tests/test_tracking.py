@@ -475,6 +475,18 @@ def test_track_eval_and_memory_commands_on_tiny_videos(checkpoint, tmp_path, tin
     assert results["methods"]["iou"]["scores"]["test/continuous"]["HOTA"] == pytest.approx(100)  # static boxes
     assert results["methods"]["temporal"]["seeds"][0]["chosen"]["max_age"] == 30
     assert "| temporal | test |" in track_eval.table(results)
+    # The settings chosen there, given back (`chosen=`): nothing searched, every row scored as in the run that chose.
+    again = track_eval.main(
+        compose_config("track_eval", [*overrides, f"chosen={out / 'tracking.json'}"], tmp_path / "again", tiny_home)
+    )
+    for method, row in results["methods"].items():
+        for run, kept in zip(
+            row.get("seeds", [row]), again["methods"][method].get("seeds", [again["methods"][method]])
+        ):
+            assert kept["scores"] == run["scores"] and kept.get("chosen") == run.get("chosen"), method
+            assert "settings_tried" not in kept and (
+                method == "deepsort" or kept["chosen_in"] == str(out / "tracking.json")
+            )
 
     video, masks = str(test / "JPEGImages" / "c"), str(test / "Annotations" / "c")
     common = [f"checkpoint={checkpoint}", "association.reid_threshold=0.3", f"video={video}", f"masks={masks}"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import json
 import pickle
 import tempfile
 import zipfile
@@ -327,6 +328,8 @@ class CheckedRun:
         memory: The memory a query reads.
         datasets: ``track_eval``'s sets, ``{"val": {name: dataset}, "test": {...}}``.
         checkpoints: ``track_eval``'s checkpoints (none, one, or one per seed).
+        chosen: ``track_eval chosen=<tracking.json>``: per method, the settings chosen in that earlier run (one per
+            checkpoint for a checkpoint's method), and the sets they were chosen on (``"chosen_on"``).
     """
 
     videos: list[VideoInput] = field(default_factory=list)
@@ -335,6 +338,7 @@ class CheckedRun:
     memory: ObjectMemory | None = None
     datasets: dict[str, dict[str, Any]] = field(default_factory=dict)
     checkpoints: list[str] = field(default_factory=list)
+    chosen: dict[str, Any] | None = None
 
 
 def _number(cfg: DictConfig, key: str, low: float, high: float | None = None, above: bool = False) -> None:
@@ -569,15 +573,16 @@ def _annotated(dataset: Any, key: str) -> None:
             )
 
 
-def _sets(cfg: DictConfig) -> dict[str, dict[str, Any]]:
-    """``val`` (at least one set) and ``test``: each a reader config, built and its videos' annotations checked."""
+def _sets(cfg: DictConfig, search: bool = True) -> dict[str, dict[str, Any]]:
+    """``val`` (at least one set where the settings are searched) and ``test``: each a reader config, built and its
+    videos' annotations checked."""
     out = {}
     for split in ("val", "test"):
         node = OmegaConf.select(cfg, split)
-        if node is None and split == "test":
+        if node is None and (split == "test" or not search):
             out[split] = {}
             continue
-        if not OmegaConf.is_dict(node) or (split == "val" and not node):
+        if not OmegaConf.is_dict(node) or (split == "val" and search and not node):
             raise ConfigError(
                 f"{split} must map set names to datasets ({{name: {{_target_: <reader>, root: <dir>}}}}), got "
                 f"{resolved(node)!r}"
@@ -642,11 +647,83 @@ def check_track_eval_config(cfg: DictConfig) -> CheckedRun:
         raise ConfigError("track_eval needs TrackEval: pip install --no-deps trackeval==1.3.0 (README, Tracking)")
     _check_association(cfg)
     _search(cfg)
+    chosen = _chosen(cfg, methods, checkpoints)
     _positive(cfg, "segments")
     _positive(cfg, "window")
     _positive(cfg, "min_keypoints")
     _device(cfg)
     _flag(cfg, "bf16")
     _flag(cfg, "overwrite")
-    datasets = _sets(cfg)
-    return CheckedRun([], _earlier_outputs(cfg, TRACK_EVAL_OUTPUTS), datasets=datasets, checkpoints=checkpoints)
+    datasets = _sets(cfg, search=chosen is None)
+    earlier = _earlier_outputs(cfg, TRACK_EVAL_OUTPUTS)
+    return CheckedRun([], earlier, datasets=datasets, checkpoints=checkpoints, chosen=chosen)
+
+
+def _chosen(cfg: DictConfig, methods: list[str], checkpoints: list[str]) -> dict[str, Any] | None:
+    """``chosen``: None (search the settings), or an earlier run's ``tracking.json`` that holds, for every method
+    to run but DeepSORT (its defaults), the settings chosen there: every `Association` setting, each valid; for a
+    checkpoint's method one per checkpoint, of the same checkpoints in the same order (by SHA-1, or by path in a file
+    that records none).
+
+    Returns:
+        ``{"path", "chosen_on", "methods": {method: [settings, ...]}}``, or None.
+    """
+    path = OmegaConf.select(cfg, "chosen")
+    if path is None:
+        return None
+    if not isinstance(path, str) or not path:
+        raise ConfigError(f"chosen must be the path of an earlier run's tracking.json, or null, got {path!r}")
+    try:
+        earlier = json.loads(Path(path).read_text())
+        rows, chosen_on = earlier["methods"], earlier["chosen_on"]
+        if not isinstance(rows, dict):
+            raise TypeError(f"its methods are a {type(rows).__name__}, not a mapping")
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ConfigError(f"chosen={path}: not a readable tracking.json ({type(error).__name__}: {error})") from None
+    names = {f.name for f in dataclasses.fields(Association)}
+    out: dict[str, list[dict]] = {}
+    for method in methods:
+        if method == "deepsort" or (method in MODEL_METHODS and not checkpoints):
+            continue  # nothing chosen (DeepSORT's defaults); not run
+        row = rows.get(method)
+        if not isinstance(row, dict):
+            raise ConfigError(f"chosen={path} has no {method} row (it has {sorted(rows)}): drop it from methods")
+        runs = row.get("seeds", [row]) if method in MODEL_METHODS else [row]
+        if method in MODEL_METHODS:
+            _same_checkpoints(path, method, checkpoints, runs)
+        out[method] = []
+        for i, run in enumerate(runs):
+            settings = run.get("chosen") if isinstance(run, dict) else None
+            key = f"{method}" if len(runs) == 1 else f"{method}, checkpoint {i}"
+            if not isinstance(settings, dict) or set(settings) != names:
+                found = sorted(settings) if isinstance(settings, dict) else settings
+                raise ConfigError(
+                    f"chosen={path}, {key}: the settings must be every one of {sorted(names)}, got {found}"
+                )
+            try:
+                _check_association(OmegaConf.create({"chosen": settings}), "chosen")
+            except ConfigError as error:
+                raise ConfigError(f"chosen={path}, {key}: {error}") from None
+            out[method].append(settings)
+    return {"path": path, "chosen_on": chosen_on, "methods": out}
+
+
+def _same_checkpoints(path: str, method: str, checkpoints: list[str], runs: list[Any]) -> None:
+    """The earlier run's rows of a checkpoint's method are of ``checkpoints``, in order."""
+    if len(runs) != len(checkpoints):
+        raise ConfigError(
+            f"chosen={path}: {method} has settings for {len(runs)} checkpoints, this run has {len(checkpoints)}"
+        )
+    for i, (checkpoint, run) in enumerate(zip(checkpoints, runs, strict=True)):
+        recorded = run.get("checkpoint_sha1") if isinstance(run, dict) else None
+        same = (
+            file_sha1(checkpoint) == recorded
+            if recorded
+            else isinstance(run, dict) and run.get("checkpoint") == checkpoint
+        )
+        if not same:
+            earlier = run.get("checkpoint") if isinstance(run, dict) else None
+            raise ConfigError(
+                f"chosen={path}: {method}'s settings {i} were chosen for checkpoint {earlier}, not {checkpoint} "
+                "(the same checkpoints, in the same order)"
+            )

@@ -6,7 +6,8 @@ checkpoint's single-frame, 3D-baseline and temporal AirObject descriptors), IoU-
 (`airobject_pyg.tracking.deepsort`) with its defaults. Each of our methods' association settings is chosen on the
 ``val`` sets (`choose`: both protocols, the best mean HOTA among the settings that make at most
 ``search.identities_per_object`` identities per object); then every set, ``val`` and ``test``, is scored on both
-protocols. Observations are computed once per run from the feature cache (extracted once, on disk) and shared by
+protocols (``chosen=<an earlier tracking.json>``: with the settings chosen there, searching nothing). Observations
+are computed once per run from the feature cache (extracted once, on disk) and shared by
 every setting tried. Prints a markdown table, then writes ``tracking.json`` into the run directory. Everything is
 checked before a video is read (`airobject_pyg.checks.check_track_eval_config`); ``conf/track_eval.yaml`` has the
 options.
@@ -190,12 +191,18 @@ def observations(cfg: DictConfig, model: TrackingModel, sets: Sets) -> Observati
     return cache
 
 
-def evaluate_method(cfg: DictConfig, method: str, model: TrackingModel | None, cache, sets: Sets) -> dict:
-    """Choose a method's settings on the val sets, then score every set with them."""
+def evaluate_method(
+    cfg: DictConfig, method: str, model: TrackingModel | None, cache, sets: Sets, chosen: dict | None = None
+) -> dict:
+    """Choose a method's settings on the val sets, then score every set with them; with ``chosen`` (the settings
+    an earlier run chose, `checks._chosen`), score every set with those, and search nothing."""
     observe = cache.get if cache is not None else None
 
     def make(association: Association):
         return trackers(model, method, association, cfg.min_keypoints)
+
+    if chosen is not None:
+        return {"chosen": chosen, "chosen_in": cfg.chosen, "scores": sets.score(make(Association(**chosen)), observe)}
 
     def val_score(association: Association) -> tuple[bool, float]:
         scores = sets.score(make(association), observe, "val").values()
@@ -221,12 +228,19 @@ def main(cfg: DictConfig) -> dict:
     partial = Partial(Path(cfg.paths.output_dir), run_settings(cfg, checked.checkpoints), cfg.overwrite)
     remove_outputs(checked.earlier)
     sets = Sets(cfg, checked.datasets)
+    earlier = checked.chosen
+    searched = "mean HOTA over " + ", ".join(f"{n}/{p}" for n in checked.datasets["val"] for p in PROTOCOLS)
     results: dict = {
         "checkpoints": checked.checkpoints,
         "sets": {split: sorted(named) for split, named in checked.datasets.items()},
-        "chosen_on": "mean HOTA over " + ", ".join(f"{n}/{p}" for n in checked.datasets["val"] for p in PROTOCOLS),
+        "chosen_on": searched if earlier is None else f"{earlier['chosen_on']} (in {earlier['path']})",
         "methods": {},
     }
+
+    def kept(method: str, i: int = 0) -> dict | None:
+        """The settings the earlier run chose for ``method`` (its ``i``-th checkpoint), if ``chosen`` names one."""
+        return None if earlier is None else earlier["methods"][method][i]
+
     untrained = None
     for method in cfg.methods:
         if method in partial.methods:
@@ -242,21 +256,24 @@ def main(cfg: DictConfig) -> dict:
             scores = sets.score(functools.partial(DeepSortPeer, **settings), embeddings.get)
             row = {"settings": settings, "scores": scores}
         elif method == "iou":
-            row = evaluate_method(cfg, method, None, None, sets)
+            row = evaluate_method(cfg, method, None, None, sets, kept(method))
         elif method not in MODEL_METHODS:
             if untrained is None:
                 model = untrained_model(cfg.features, None, method, cfg.device)
                 untrained = (model, observations(cfg, model, sets))
-            row = evaluate_method(cfg, method, *untrained, sets)
+            row = evaluate_method(cfg, method, *untrained, sets, kept(method))
         elif not checked.checkpoints:
             log.info("%s: no checkpoint given, not run", method)
             continue
         else:
             seeds = partial.seeds.setdefault(method, [])
-            for checkpoint in checked.checkpoints[len(seeds) :]:
+            for i in range(len(seeds), len(checked.checkpoints)):
+                checkpoint = checked.checkpoints[i]
                 model = load_model(checkpoint, method, cfg.window, cfg.device, cfg.bf16)
-                scored = evaluate_method(cfg, method, model, observations(cfg, model, sets), sets)
-                seeds.append({"checkpoint": checkpoint, **scored})
+                scored = evaluate_method(cfg, method, model, observations(cfg, model, sets), sets, kept(method, i))
+                seeds.append(
+                    {"checkpoint": checkpoint, "checkpoint_sha1": partial.settings["checkpoint_sha1"][i], **scored}
+                )
                 partial.save()
             row = {"seeds": partial.seeds.pop(method)}
         results["methods"][method] = partial.methods[method] = row

@@ -57,6 +57,11 @@ search:
     max_age: [10, 30, 100]
     min_hits: [1, 2, 3]
     reid_frames: [0, 10, 30]
+# null: search each method's settings as above. Or an earlier run's tracking.json: each method (each checkpoint of
+# one, the same checkpoints in the same order) keeps the settings chosen there, nothing is searched, and the val
+# sets are only scored ('~val' scores the test sets alone): a new set scored with settings chosen before, e.g.
+# chosen=docs/results/tracking/trained_seeds.json '~val' +test.mine={_target_:...,root:<dir>}.
+chosen: null
 association:
   _target_: airobject_pyg.tracking.Association
   overlap: mask
