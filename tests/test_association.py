@@ -303,3 +303,27 @@ def test_a_mask_without_a_descriptor_continues_by_overlap_but_starts_nothing():
     assert known.assign([box_mask(1), box_mask(30)], [None, None]) == [1, 0]
     assert known.stats.untracked == 1
     assert known.assign([np.zeros((20, 60), bool)], [obs(E[0])]) == [0]  # an empty mask
+
+
+@pytest.mark.parametrize("method", ["single_frame", "iou"])
+def test_with_start_without_descriptor_such_a_mask_starts_a_track_described_once_it_can_be(method):
+    """Object 2 has no descriptor in its first two frames: it gets an identity, is followed by overlap, takes its
+    first descriptor in frame 3 and is then re-identified by it after an absence, elsewhere. Undescribed, a lost
+    track is never re-identified by descriptor, even at reid_threshold -1: its mask elsewhere is a new identity."""
+    settings = dict(iou_gate=0.3, reid_threshold=0.9, start_without_descriptor=True)
+    one = tracker(method, **settings)
+    described = (lambda e: None) if method == "iou" else obs
+    assert one.assign([box_mask(0), box_mask(30)], [described(E[0]), None]) == [1, 2]
+    assert one.assign([box_mask(1), box_mask(31)], [described(E[0]), None]) == [1, 2]
+    assert one.stats.untracked == 0
+    assert one.assign([box_mask(1), box_mask(32)], [described(E[0]), described(E[1])]) == [1, 2]
+    one.assign([], [])
+    if method != "iou":
+        assert one.assign([box_mask(50)], [obs(E[1])]) == [2]  # found again by its descriptor, far from its last box
+        assert one.tracks[1].state.frames == 2
+    never = tracker("single_frame", iou_gate=0.3, reid_threshold=-1.0, start_without_descriptor=True)
+    assert never.assign([box_mask(0)], [None]) == [1]
+    never.assign([], [])
+    assert never.assign([box_mask(50)], [obs(E[0])]) == [2]
+    with pytest.raises(ValueError, match="start_without_descriptor must be true or false, got 1"):
+        Association(start_without_descriptor=1)

@@ -713,7 +713,8 @@ def test_track_eval_with_the_settings_of_an_earlier_run_searches_nothing_and_ref
     earlier = {
         "chosen_on": "mean HOTA over val/continuous, val/revisit",
         "methods": {
-            "iou": {"chosen": iou},
+            # written before start_without_descriptor existed: it takes the value of that run, false
+            "iou": {"chosen": {k: v for k, v in iou.items() if k != "start_without_descriptor"}},
             "temporal": {"seeds": [{"checkpoint": str(checkpoint), "chosen": c} for c in seeds]},
         },
     }

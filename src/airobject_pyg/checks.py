@@ -436,6 +436,7 @@ def _check_association(cfg: DictConfig, key: str = "association") -> None:
     _positive(cfg, f"{key}.max_age", minimum=0)
     _positive(cfg, f"{key}.min_hits")
     _positive(cfg, f"{key}.reid_frames", minimum=0)
+    _flag(cfg, f"{key}.start_without_descriptor")
 
 
 def _check_features(cfg: DictConfig, method: str, checkpoint: dict[str, Any] | None) -> None:
@@ -659,11 +660,16 @@ def check_track_eval_config(cfg: DictConfig) -> CheckedRun:
     return CheckedRun([], earlier, datasets=datasets, checkpoints=checkpoints, chosen=chosen)
 
 
+SETTINGS_ADDED = {"start_without_descriptor": False}
+"""`Association` settings added after runs whose ``tracking.json`` lacks them, each with the value that reproduces
+those runs (the behaviour before the setting existed)."""
+
+
 def _chosen(cfg: DictConfig, methods: list[str], checkpoints: list[str]) -> dict[str, Any] | None:
     """``chosen``: None (search the settings), or an earlier run's ``tracking.json`` that holds, for every method
     to run but DeepSORT (its defaults), the settings chosen there: every `Association` setting, each valid; for a
     checkpoint's method one per checkpoint, of the same checkpoints in the same order (by SHA-1, or by path in a file
-    that records none).
+    that records none). A setting of `SETTINGS_ADDED` that a file lacks takes the value its run had.
 
     Returns:
         ``{"path", "chosen_on", "methods": {method: [settings, ...]}}``, or None.
@@ -694,6 +700,8 @@ def _chosen(cfg: DictConfig, methods: list[str], checkpoints: list[str]) -> dict
         out[method] = []
         for i, run in enumerate(runs):
             settings = run.get("chosen") if isinstance(run, dict) else None
+            if isinstance(settings, dict):
+                settings = {**{k: v for k, v in SETTINGS_ADDED.items() if k not in settings}, **settings}
             key = f"{method}" if len(runs) == 1 else f"{method}, checkpoint {i}"
             if not isinstance(settings, dict) or set(settings) != names:
                 found = sorted(settings) if isinstance(settings, dict) else settings

@@ -57,6 +57,7 @@ search:
     max_age: [10, 30, 100]
     min_hits: [1, 2, 3]
     reid_frames: [0, 10, 30]
+    start_without_descriptor: [false, true]
 # null: search each method's settings as above. Or an earlier run's tracking.json: each method (each checkpoint of
 # one, the same checkpoints in the same order) keeps the settings chosen there, nothing is searched, and the val
 # sets are only scored ('~val' scores the test sets alone): a new set scored with settings chosen before, e.g.
@@ -73,6 +74,7 @@ association:
   max_age: 30
   min_hits: 1
   reid_frames: 0
+  start_without_descriptor: false
 # DeepSort(...) arguments; empty: its defaults (max_age 30, n_init 3, max_cosine_distance 0.2, ...).
 deepsort: {}
 # Frames kept per object by temporal encoders that cannot stream exactly; objects with fewer keypoints: no graph.

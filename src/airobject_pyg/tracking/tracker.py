@@ -22,7 +22,7 @@ competes with one within):
    (or boxes), scored and gated as in step 1 but with the overlap gate ``reid_iou_gate`` (``iou_gate`` when
    None): what IoU-only association does for an object that was away, and the last chance of a track of the last
    frame whose mask changed more than step 1's gate allows (a jump, a turn) and whose descriptor did not find it;
-3. every mask still left starts a track.
+3. every mask still left starts a track (one without a descriptor only with ``start_without_descriptor``).
 
 Then, with ``reid_frames > 0``, a second chance for re-identification: an identity seen in at most
 ``reid_frames`` frames (a *young* one; from its second frame: its first was compared in step 2) is compared each
@@ -36,7 +36,9 @@ descriptor of a few frames describes a returning object better than its first fr
 ``floor``, ``crop``, ``crop_masked``; ``method="iou"`` uses none, so its steps 1 and 2 are by the overlap alone:
 the classic mask-IoU association, which compares each mask with the last mask of every object it has seen. A mask
 whose observation lacks what the method describes (fewer than ``min_keypoints`` keypoints for a graph) can continue
-a track in step 1 by its overlap alone, is not re-identified and starts no track: it stays untracked (id 0), counted.
+a track by its overlap alone (step 1, and step 2's overlap part) and is not re-identified by descriptor; it starts
+no track, and stays untracked (id 0, counted), unless ``start_without_descriptor``: then it starts one, which has no
+descriptor (it takes part in the overlap steps only) until a mask of it is described.
 
 Cost per frame: step 1 compares the frame's masks with the tracks in view in the last frame, inside the overlap of
 their boxes; step 2 is one product of the masks' descriptors with the other tracks' stored descriptors (kept
@@ -112,6 +114,9 @@ class Association:
         min_hits: Consecutive frames a new track needs to be given an identity, >= 1.
         reid_frames: Frames a new identity keeps being compared with the identities not seen since it appeared,
             by its growing descriptor (the module docstring), >= 0; 0: only its first frame is (step 2).
+        start_without_descriptor: Whether a mask that has no descriptor (too few keypoints for a graph) and no
+            track starts one (step 3), followed by its overlap until its masks are described; False: it stays
+            untracked (id 0), as every such mask did before this setting.
     """
 
     overlap: str = "mask"
@@ -123,6 +128,7 @@ class Association:
     max_age: int = 30
     min_hits: int = 1
     reid_frames: int = 0
+    start_without_descriptor: bool = False
 
     def __post_init__(self) -> None:
         if self.overlap not in OVERLAPS:
@@ -136,6 +142,8 @@ class Association:
         _in_range("max_age", self.max_age, 0, 10**9, integer=True)
         _in_range("min_hits", self.min_hits, 1, 10**9, integer=True)
         _in_range("reid_frames", self.reid_frames, 0, 10**9, integer=True)
+        if not isinstance(self.start_without_descriptor, bool):
+            raise ValueError(f"start_without_descriptor must be true or false, got {self.start_without_descriptor!r}")
 
 
 @dataclass
@@ -242,6 +250,12 @@ def observe_points(
                 out[t][key] = describer.observe_embeddings(p.embeddings)
     flush()
     return out
+
+
+def _described(tracks: list[Track]) -> list[Track]:
+    """The tracks that have a descriptor: they have absorbed a frame (a track started by a mask without one, with
+    ``start_without_descriptor``, has none until its masks are described)."""
+    return [k for k in tracks if k.state.frames]
 
 
 class Tracker:
@@ -401,14 +415,15 @@ class Tracker:
         if status in self._by_status:
             self._by_status[status][track.id] = track
 
-    def _stored(self) -> tuple[list[Track], np.ndarray | None, np.ndarray]:
-        """The memory's tracks, their stacked descriptors and last boxes ``[N, 4]``, rebuilt only when a track
-        joins or leaves the memory (their states do not change there)."""
+    def _stored(self) -> tuple[list[Track], np.ndarray, list[Track], np.ndarray | None]:
+        """The memory's tracks and their last boxes ``[N, 4]``; those of them with a descriptor and their stacked
+        descriptors. Rebuilt only when a track joins or leaves the memory (their states do not change there)."""
         if self._memory is None or self._memory[0] != self._memory_version:
             tracks = list(self._by_status[MEMORY].values())
-            gallery = self._describe(tracks) if tracks and self.method != "iou" else None
             boxes = np.array([k.mask.box for k in tracks]).reshape(-1, 4)
-            self._memory = (self._memory_version, tracks, gallery, boxes)
+            known = _described(tracks)
+            gallery = self._describe(known) if known and self.method != "iou" else None
+            self._memory = (self._memory_version, tracks, boxes, known, gallery)
         return self._memory[1:]
 
     def assign(self, masks: list[np.ndarray | BoxMask], observations: list[FrameObservation | None]) -> list[int]:
@@ -443,11 +458,12 @@ class Tracker:
 
         # 2. re-identification by descriptor alone: lost tracks (and those of step 1 left unmatched), then the
         # memory; then by the overlap with their last masks (the IoU baseline's memory), gated by reid_iou_gate.
-        stored, gallery, boxes = self._stored()
+        stored, boxes, known, gallery = self._stored()
         if queries is not None:
             taken = {id(k) for k, _ in matched.values()}
-            self._reidentify([k for k in active + lost if id(k) not in taken], None, masks, queries, usable, matched)
-            self._reidentify(stored, gallery, masks, queries, usable, matched)
+            pool = _described([k for k in active + lost if id(k) not in taken])
+            self._reidentify(pool, None, masks, queries, usable, matched)
+            self._reidentify(known, gallery, masks, queries, usable, matched)
         left = [m for i, m in enumerate(masks) if i not in matched and m.area]
         if left:
             taken = {id(k) for k, _ in matched.values()}
@@ -471,11 +487,11 @@ class Tracker:
         for i, mask in enumerate(masks):
             if i in matched:
                 continue
-            if not usable[i]:
+            if not usable[i] and not (self.settings.start_without_descriptor and mask.area):
                 self.stats.untracked += 1
                 continue
             track = Track(0, TENTATIVE, mask, BoxKalman(mask.box), born=t)
-            if self.method != "iou":
+            if self.method != "iou" and usable[i]:
                 self.describer.add(track.state, observations[i])
             self._confirm_if_due(track, t)
             seen.add(id(track))
@@ -504,7 +520,8 @@ class Tracker:
     ) -> int:
         """Steps 1 and the last of 2: the masks not matched yet against ``tracks`` by the overlap with their
         predicted (or last) masks or boxes (a candidate from ``gate``, default ``iou_gate``) and, where both sides
-        have descriptors, the fused score gated by the cosine; adds the matches, returns their number."""
+        have descriptors (a track has one once it has absorbed a frame), the fused score gated by the cosine; adds
+        the matches, returns their number."""
         rows = [i for i, m in enumerate(masks) if i not in matched and m.area]
         if not tracks or not rows:
             return 0
@@ -517,7 +534,7 @@ class Tracker:
         candidates = overlap >= (s.iou_gate if gate is None else gate)
         score = overlap
         described = [r for r, i in enumerate(rows) if usable[i]]
-        cols = np.flatnonzero(candidates[described].any(0)) if described else []
+        cols = [c for c in np.flatnonzero(candidates[described].any(0)) if tracks[c].state.frames] if described else []
         if queries is not None and len(cols):
             cosine = np.full(overlap.shape, np.nan)
             block = queries[[rows[r] for r in described]] @ self._describe([tracks[c] for c in cols]).T
@@ -539,8 +556,8 @@ class Tracker:
         usable: list[bool],
         matched: dict[int, tuple[Track, float]],
     ) -> None:
-        """Step 2 by descriptor alone: the masks not matched yet against ``pool`` (its stacked descriptors
-        ``gallery``, or None to stack them)."""
+        """Step 2 by descriptor alone: the masks not matched yet against ``pool`` (tracks with a descriptor; their
+        stacked descriptors ``gallery``, or None to stack them)."""
         rows = [i for i in range(len(masks)) if usable[i] and i not in matched and masks[i].area]
         if not pool or not rows:
             return
@@ -561,8 +578,9 @@ class Tracker:
         ]  # (seen once, it was compared in step 2 by the same descriptor)
         if not young:
             return []
-        stored, gallery, _ = self._stored()
+        _, _, stored, gallery = self._stored()
         unseen = [k for k in [*self._by_status[ACTIVE].values(), *self._by_status[LOST].values()] if id(k) not in seen]
+        unseen = _described(unseen)
         pool = unseen + stored
         if not pool:
             return []

@@ -12,7 +12,8 @@ checkpoint: null
 method: temporal
 # Frames kept per object for temporal encoders that cannot stream exactly (all but the TCN); >= 1.
 window: 16
-# Objects with fewer keypoints have no graph (they continue a track by overlap alone, start none); >= 1.
+# Objects with fewer keypoints have no graph (they continue a track by overlap alone, and start one only with
+# association.start_without_descriptor); >= 1.
 min_keypoints: 3
 # cpu, or cuda / cuda:<n> where a GPU is present.
 device: cpu
@@ -47,3 +48,6 @@ association:
   # appeared (lost and in the memory), taken in by one that reaches reid_threshold; >= 0 (0: only its first frame,
   # in step 2).
   reid_frames: 0
+  # A mask without a descriptor (fewer than min_keypoints keypoints) and without a track starts one (true),
+  # followed by its overlap until its masks are described, or stays untracked, id 0 (false).
+  start_without_descriptor: false
