@@ -41,11 +41,12 @@ segments: 3
 # (mean HOTA over the val sets and both protocols; settings that make more than identities_per_object identities per
 # object on a val set rank below all others), the others held; pass after pass until one changes nothing, `rounds`
 # passes at most. The settings in `last` (the fallbacks) are searched the same way after the others have settled,
-# so they refine a choice and never steer it. method=iou searches overlap, iou_gate, reid_iou_gate, max_age and
-# min_hits only.
+# so they refine a choice and never steer it (start_without_descriptor, searched with the others, steered seed 0
+# of temporal into a choice 4 points lower on val than without it). method=iou searches overlap, iou_gate,
+# reid_iou_gate, max_age and min_hits only.
 search:
   rounds: 4
-  last: [reid_iou_gate, reid_frames]
+  last: [reid_iou_gate, reid_frames, start_without_descriptor]
   identities_per_object: 2.0
   values:
     overlap: [mask, box]
