@@ -221,6 +221,10 @@ BAD_VALUES = [
     ("association.max_age=-1", r"association.max_age must be an integer >= 0, got -1"),
     ("association.min_hits=0", r"association.min_hits must be an integer >= 1, got 0"),
     ("association.reid_frames=-1", r"association.reid_frames must be an integer >= 0, got -1"),
+    (
+        "association.start_without_descriptor=yes",
+        r"association.start_without_descriptor must be true or false, got 'yes'",
+    ),
     ("mots_class=0", r"mots_class must be an integer >= 1, got 0"),
     ("window=0", r"window must be an integer >= 1, got 0"),
     ("min_keypoints=2.5", r"min_keypoints must be an integer >= 1, got 2.5"),
