@@ -328,6 +328,7 @@ class CheckedRun:
         memory: The memory a query reads.
         datasets: ``track_eval``'s sets, ``{"val": {name: dataset}, "test": {...}}``.
         checkpoints: ``track_eval``'s checkpoints (none, one, or one per seed).
+        checkpoint_sha1: Their contents' SHA-1, in order (read once).
         chosen: ``track_eval chosen=<tracking.json>``: per method, the settings chosen in that earlier run (one per
             checkpoint for a checkpoint's method), and the sets they were chosen on (``"chosen_on"``).
     """
@@ -338,6 +339,7 @@ class CheckedRun:
     memory: ObjectMemory | None = None
     datasets: dict[str, dict[str, Any]] = field(default_factory=dict)
     checkpoints: list[str] = field(default_factory=list)
+    checkpoint_sha1: list[str] = field(default_factory=list)
     chosen: dict[str, Any] | None = None
 
 
@@ -648,7 +650,8 @@ def check_track_eval_config(cfg: DictConfig) -> CheckedRun:
         raise ConfigError("track_eval needs TrackEval: pip install --no-deps trackeval==1.3.0 (README, Tracking)")
     _check_association(cfg)
     _search(cfg)
-    chosen = _chosen(cfg, methods, checkpoints)
+    sha1 = [file_sha1(c) for c in checkpoints]
+    chosen = _chosen(cfg, methods, checkpoints, sha1)
     _positive(cfg, "segments")
     _positive(cfg, "window")
     _positive(cfg, "min_keypoints")
@@ -657,7 +660,7 @@ def check_track_eval_config(cfg: DictConfig) -> CheckedRun:
     _flag(cfg, "overwrite")
     datasets = _sets(cfg, search=chosen is None)
     earlier = _earlier_outputs(cfg, TRACK_EVAL_OUTPUTS)
-    return CheckedRun([], earlier, datasets=datasets, checkpoints=checkpoints, chosen=chosen)
+    return CheckedRun([], earlier, datasets=datasets, checkpoints=checkpoints, checkpoint_sha1=sha1, chosen=chosen)
 
 
 SETTINGS_ADDED = {"start_without_descriptor": False}
@@ -665,7 +668,7 @@ SETTINGS_ADDED = {"start_without_descriptor": False}
 those runs (the behaviour before the setting existed)."""
 
 
-def _chosen(cfg: DictConfig, methods: list[str], checkpoints: list[str]) -> dict[str, Any] | None:
+def _chosen(cfg: DictConfig, methods: list[str], checkpoints: list[str], sha1: list[str]) -> dict[str, Any] | None:
     """``chosen``: None (search the settings), or an earlier run's ``tracking.json`` that holds, for every method
     to run but DeepSORT (its defaults), the settings chosen there: every `Association` setting, each valid; for a
     checkpoint's method one per checkpoint, of the same checkpoints in the same order (by SHA-1, or by path in a file
@@ -696,7 +699,7 @@ def _chosen(cfg: DictConfig, methods: list[str], checkpoints: list[str]) -> dict
             raise ConfigError(f"chosen={path} has no {method} row (it has {sorted(rows)}): drop it from methods")
         runs = row.get("seeds", [row]) if method in MODEL_METHODS else [row]
         if method in MODEL_METHODS:
-            _same_checkpoints(path, method, checkpoints, runs)
+            _same_checkpoints(path, method, checkpoints, sha1, runs)
         out[method] = []
         for i, run in enumerate(runs):
             settings = run.get("chosen") if isinstance(run, dict) else None
@@ -716,19 +719,15 @@ def _chosen(cfg: DictConfig, methods: list[str], checkpoints: list[str]) -> dict
     return {"path": path, "chosen_on": chosen_on, "methods": out}
 
 
-def _same_checkpoints(path: str, method: str, checkpoints: list[str], runs: list[Any]) -> None:
-    """The earlier run's rows of a checkpoint's method are of ``checkpoints``, in order."""
+def _same_checkpoints(path: str, method: str, checkpoints: list[str], sha1: list[str], runs: list[Any]) -> None:
+    """The earlier run's rows of a checkpoint's method are of ``checkpoints`` (contents' SHA-1 ``sha1``), in order."""
     if len(runs) != len(checkpoints):
         raise ConfigError(
             f"chosen={path}: {method} has settings for {len(runs)} checkpoints, this run has {len(checkpoints)}"
         )
-    for i, (checkpoint, run) in enumerate(zip(checkpoints, runs, strict=True)):
+    for i, (checkpoint, digest, run) in enumerate(zip(checkpoints, sha1, runs, strict=True)):
         recorded = run.get("checkpoint_sha1") if isinstance(run, dict) else None
-        same = (
-            file_sha1(checkpoint) == recorded
-            if recorded
-            else isinstance(run, dict) and run.get("checkpoint") == checkpoint
-        )
+        same = digest == recorded if recorded else isinstance(run, dict) and run.get("checkpoint") == checkpoint
         if not same:
             earlier = run.get("checkpoint") if isinstance(run, dict) else None
             raise ConfigError(

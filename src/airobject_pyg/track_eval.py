@@ -36,7 +36,7 @@ import airobject_pyg.config  # noqa: F401  (registers the resolvers the configs 
 from airobject_pyg.checks import ConfigError, check_track_eval_config
 from airobject_pyg.features.cache import FeatureCache
 from airobject_pyg.inference import MODEL_METHODS
-from airobject_pyg.io import file_sha1, remove_outputs
+from airobject_pyg.io import remove_outputs
 from airobject_pyg.tracking import Association
 from airobject_pyg.tracking.deepsort import DeepSortPeer, EmbeddingCache, MobileNetEmbedder
 from airobject_pyg.tracking.evaluation import (
@@ -125,7 +125,7 @@ class Sets:
         }
 
 
-def run_settings(cfg: DictConfig, checkpoints: list[str]) -> dict:
+def run_settings(cfg: DictConfig, checkpoints: list[str], sha1: list[str]) -> dict:
     """Everything a row depends on: the config resolved, without the methods (a resumed run may add or drop some),
     the switches and the paths (the sets' roots are kept, resolved), and with the checkpoints as checked and their
     contents' SHA-1 (a checkpoint trained again in the same place is another run)."""
@@ -135,7 +135,7 @@ def run_settings(cfg: DictConfig, checkpoints: list[str]) -> dict:
         if key not in skipped:
             value = OmegaConf.select(cfg, key)
             settings[key] = OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
-    return {**settings, "checkpoints": list(checkpoints), "checkpoint_sha1": [file_sha1(c) for c in checkpoints]}
+    return {**settings, "checkpoints": list(checkpoints), "checkpoint_sha1": list(sha1)}
 
 
 class Partial:
@@ -225,7 +225,9 @@ def main(cfg: DictConfig) -> dict:
     checked = check_track_eval_config(cfg)  # every value, dataset and checkpoint, before any video is read
     if cfg.print_config:
         log.info("config:\n%s", OmegaConf.to_yaml(cfg))
-    partial = Partial(Path(cfg.paths.output_dir), run_settings(cfg, checked.checkpoints), cfg.overwrite)
+    partial = Partial(
+        Path(cfg.paths.output_dir), run_settings(cfg, checked.checkpoints, checked.checkpoint_sha1), cfg.overwrite
+    )
     remove_outputs(checked.earlier)
     sets = Sets(cfg, checked.datasets)
     earlier = checked.chosen
@@ -271,9 +273,7 @@ def main(cfg: DictConfig) -> dict:
                 checkpoint = checked.checkpoints[i]
                 model = load_model(checkpoint, method, cfg.window, cfg.device, cfg.bf16)
                 scored = evaluate_method(cfg, method, model, observations(cfg, model, sets), sets, kept(method, i))
-                seeds.append(
-                    {"checkpoint": checkpoint, "checkpoint_sha1": partial.settings["checkpoint_sha1"][i], **scored}
-                )
+                seeds.append({"checkpoint": checkpoint, "checkpoint_sha1": checked.checkpoint_sha1[i], **scored})
                 partial.save()
             row = {"seeds": partial.seeds.pop(method)}
         results["methods"][method] = partial.methods[method] = row
