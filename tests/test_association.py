@@ -305,6 +305,33 @@ def test_a_mask_without_a_descriptor_continues_by_overlap_but_starts_nothing():
     assert known.assign([np.zeros((20, 60), bool)], [obs(E[0])]) == [0]  # an empty mask
 
 
+def test_the_blind_gate_is_the_overlap_gate_of_pairs_no_cosine_checks():
+    """A mask moved 3 px (IoU 18 / 54 with its last mask, under ``iou_gate`` 0.5): without a descriptor it continues
+    its track only where ``blind_iou_gate`` lets it (else it is untracked); with an unlike descriptor (a pair the
+    cosine checks) it is a new identity whatever the blind gate."""
+    for blind, expected in ((None, 0), (0.5, 0), (0.3, 1)):
+        one = tracker(iou_gate=0.5, cosine_gate=-1.0, reid_threshold=0.9, blind_iou_gate=blind)
+        assert one.assign([box_mask(0)], [obs(E[0])]) == [1]
+        assert one.assign([box_mask(3)], [None]) == [expected]
+        assert one.stats.untracked == (expected == 0)
+        checked = tracker(iou_gate=0.5, cosine_gate=-1.0, reid_threshold=0.9, blind_iou_gate=blind)
+        assert checked.assign([box_mask(0)], [obs(E[0])]) == [1]
+        assert checked.assign([box_mask(3)], [obs(E[1])]) == [2]
+    # A track without a descriptor (start_without_descriptor) against a described mask: a blind pair too.
+    undescribed = tracker(iou_gate=0.5, reid_threshold=0.9, blind_iou_gate=0.3, start_without_descriptor=True)
+    assert undescribed.assign([box_mask(0)], [None]) == [1]
+    assert undescribed.assign([box_mask(3)], [obs(E[1])]) == [1]
+    # Step 2's overlap part too (a lost track): reid_iou_gate for checked pairs, the blind gate for the others.
+    for blind, expected in ((None, 0), (0.1, 1)):
+        lost = tracker(iou_gate=0.5, cosine_gate=-1.0, reid_threshold=0.9, reid_iou_gate=0.5, blind_iou_gate=blind)
+        assert lost.assign([box_mask(0)], [obs(E[0])]) == [1]
+        lost.assign([], [])
+        assert lost.assign([box_mask(4)], [None]) == [expected]  # IoU 12 / 60
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="blind_iou_gate must be"):
+            Association(blind_iou_gate=bad)
+
+
 @pytest.mark.parametrize("method", ["single_frame", "iou"])
 def test_with_start_without_descriptor_such_a_mask_starts_a_track_described_once_it_can_be(method):
     """Object 2 has no descriptor in its first two frames: it gets an identity, is followed by overlap, takes its

@@ -433,8 +433,9 @@ def _check_association(cfg: DictConfig, key: str = "association") -> None:
     _number(cfg, f"{key}.cosine_gate", -1.0, 1.0)
     _number(cfg, f"{key}.iou_weight", 0.0, 1.0)
     _number(cfg, f"{key}.reid_threshold", -1.0, 1.0)
-    if OmegaConf.select(cfg, f"{key}.reid_iou_gate") is not None:
-        _number(cfg, f"{key}.reid_iou_gate", 0.0, 1.0, above=True)
+    for gate in ("reid_iou_gate", "blind_iou_gate"):
+        if OmegaConf.select(cfg, f"{key}.{gate}") is not None:
+            _number(cfg, f"{key}.{gate}", 0.0, 1.0, above=True)
     _positive(cfg, f"{key}.max_age", minimum=0)
     _positive(cfg, f"{key}.min_hits")
     _positive(cfg, f"{key}.reid_frames", minimum=0)
@@ -663,7 +664,7 @@ def check_track_eval_config(cfg: DictConfig) -> CheckedRun:
     return CheckedRun([], earlier, datasets=datasets, checkpoints=checkpoints, checkpoint_sha1=sha1, chosen=chosen)
 
 
-SETTINGS_ADDED = {"start_without_descriptor": False}
+SETTINGS_ADDED = {"start_without_descriptor": False, "blind_iou_gate": None}
 """`Association` settings added after runs whose ``tracking.json`` lacks them, each with the value that reproduces
 those runs (the behaviour before the setting existed)."""
 

@@ -46,7 +46,7 @@ segments: 3
 # reid_iou_gate, max_age and min_hits only.
 search:
   rounds: 4
-  last: [reid_iou_gate, reid_frames, start_without_descriptor]
+  last: [reid_iou_gate, blind_iou_gate, reid_frames, start_without_descriptor]
   identities_per_object: 2.0
   values:
     overlap: [mask, box]
@@ -55,6 +55,7 @@ search:
     cosine_gate: [-1.0, 0.0, 0.3, 0.5, 0.7]
     reid_threshold: [0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95]
     reid_iou_gate: [null, 0.1, 0.2, 0.3]
+    blind_iou_gate: [null, 0.1, 0.2, 0.3]
     max_age: [10, 30, 100]
     min_hits: [1, 2, 3]
     reid_frames: [0, 10, 30]
@@ -72,6 +73,7 @@ association:
   iou_weight: 0.5
   reid_threshold: 0.8
   reid_iou_gate: null
+  blind_iou_gate: null
   max_age: 30
   min_hits: 1
   reid_frames: 0

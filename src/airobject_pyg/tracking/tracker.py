@@ -110,6 +110,10 @@ class Association:
         reid_threshold: Smallest cosine of a step-2 candidate (re-identification), in [-1, 1].
         reid_iou_gate: Smallest overlap of a candidate in step 2's overlap part (the tracks left, against their
             last masks or boxes), in (0, 1]; None: ``iou_gate``.
+        blind_iou_gate: Smallest overlap of a pair that no cosine can check (the mask or the track has no
+            descriptor), in steps 1 and 2's overlap part alike, in (0, 1]; None: the step's gate. Such a pair is
+            scored as IoU-only association scores every pair, and can be gated as it is (``method="iou"`` has
+            ``iou_gate`` and ``reid_iou_gate`` for that, and reads no blind gate).
         max_age: Frames a lost track keeps its motion model and its priority before it goes to the memory, >= 0.
         min_hits: Consecutive frames a new track needs to be given an identity, >= 1.
         reid_frames: Frames a new identity keeps being compared with the identities not seen since it appeared,
@@ -125,6 +129,7 @@ class Association:
     iou_weight: float = 0.5
     reid_threshold: float = 0.8
     reid_iou_gate: float | None = None
+    blind_iou_gate: float | None = None
     max_age: int = 30
     min_hits: int = 1
     reid_frames: int = 0
@@ -137,8 +142,9 @@ class Association:
         _in_range("cosine_gate", self.cosine_gate, -1.0, 1.0)
         _in_range("iou_weight", self.iou_weight, 0.0, 1.0)
         _in_range("reid_threshold", self.reid_threshold, -1.0, 1.0)
-        if self.reid_iou_gate is not None:
-            _overlap_gate("reid_iou_gate", self.reid_iou_gate)
+        for name in ("reid_iou_gate", "blind_iou_gate"):
+            if getattr(self, name) is not None:
+                _overlap_gate(name, getattr(self, name))
         _in_range("max_age", self.max_age, 0, 10**9, integer=True)
         _in_range("min_hits", self.min_hits, 1, 10**9, integer=True)
         _in_range("reid_frames", self.reid_frames, 0, 10**9, integer=True)
@@ -531,8 +537,11 @@ class Tracker:
             overlap = box_iou(np.array([masks[i].box for i in rows]), np.array(boxes))
         else:
             overlap = mask_iou([masks[i] for i in rows], [k.predicted if predicted else k.mask for k in tracks])
-        candidates = overlap >= (s.iou_gate if gate is None else gate)
+        gate = s.iou_gate if gate is None else gate
+        blind = gate if s.blind_iou_gate is None or self.method == "iou" else s.blind_iou_gate
+        candidates = overlap >= min(gate, blind)
         score = overlap
+        known = np.zeros(overlap.shape, bool)  # the pairs a cosine checks: both sides described
         described = [r for r, i in enumerate(rows) if usable[i]]
         cols = [c for c in np.flatnonzero(candidates[described].any(0)) if tracks[c].state.frames] if described else []
         if queries is not None and len(cols):
@@ -542,6 +551,7 @@ class Tracker:
             known = ~np.isnan(cosine)
             candidates &= ~known | (cosine >= s.cosine_gate)
             score = np.where(known, s.iou_weight * overlap + (1 - s.iou_weight) * np.nan_to_num(cosine), overlap)
+        candidates &= overlap >= np.where(known, gate, blind)
         pairs = gated_assignment(score, candidates)
         for r, c in pairs:
             matched[rows[r]] = (tracks[c], float(score[r, c]))

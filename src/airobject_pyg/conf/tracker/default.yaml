@@ -40,6 +40,9 @@ association:
   # last masks (boxes) by the score of step 1, a candidate where overlap >= reid_iou_gate (in (0, 1]; null:
   # iou_gate): an object that was away, or whose mask changed more than step 1's gate allows.
   reid_iou_gate: null
+  # Steps 1 and 2: the overlap gate of a pair that no cosine checks (the mask or the track has no descriptor: a
+  # small or textureless object), in (0, 1]; null: the step's gate (iou_gate, reid_iou_gate).
+  blind_iou_gate: null
   # Frames a lost track keeps its motion model and its priority before it goes to the memory; >= 0.
   max_age: 30
   # Consecutive frames a new track needs to get an identity (its masks are 0 until then); >= 1.
