@@ -15,7 +15,9 @@ competes with one within):
    ``iou_weight * overlap + (1 - iou_weight) * cosine``; ``overlap`` is the IoU with the track's predicted mask
    (its last mask moved by the filter's predicted motion, ``overlap="mask"``) or predicted box (``"box"``),
    ``cosine`` that of the mask's one-frame descriptor with the track's streaming descriptor; a pair is a
-   candidate where ``overlap >= iou_gate`` and ``cosine >= cosine_gate``;
+   candidate where ``overlap >= iou_gate`` and ``cosine >= cosine_gate``; a pair that no cosine can check (the
+   mask or the track has no descriptor) is scored by its overlap, a candidate where ``overlap >= blind_iou_gate``
+   (the step's overlap gate when None; here and in step 2's overlap part);
 2. re-identification of the masks left by the other tracks with an identity: first by descriptor alone (the
    mask's one-frame descriptor against the track's stored one), lost tracks first, then the memory, a candidate
    where ``cosine >= reid_threshold`` (gain: the cosine above it); then by the overlap with their last masks
