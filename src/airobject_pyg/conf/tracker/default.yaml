@@ -22,8 +22,8 @@ bf16: false
 # The association (airobject_pyg.tracking.tracker: the tracks seen last frame by a fused, gated score of overlap
 # and cosine; then lost tracks and the memory by descriptor alone; then new tracks). The values are those
 # track_eval chose for method=temporal, the default, on mots_0005 and the DAVIS-2016 validation videos (seed 2 of
-# the real recipe, and seed 0 in the run before; README, Tracking, has every method's: give another method's as
-# association.* overrides).
+# the real recipe, in the search with blind_iou_gate; README, Tracking, has every method's: give another method's
+# as association.* overrides).
 association:
   _target_: airobject_pyg.tracking.Association
   # Overlap with a track's predicted mask (mask: its last mask moved by its Kalman filter) or box (box).
@@ -42,7 +42,7 @@ association:
   reid_iou_gate: null
   # Steps 1 and 2: the overlap gate of a pair that no cosine checks (the mask or the track has no descriptor: a
   # small or textureless object), in (0, 1]; null: the step's gate (iou_gate, reid_iou_gate).
-  blind_iou_gate: null
+  blind_iou_gate: 0.2
   # Frames a lost track keeps its motion model and its priority before it goes to the memory; >= 0.
   max_age: 30
   # Consecutive frames a new track needs to get an identity (its masks are 0 until then); >= 1.
