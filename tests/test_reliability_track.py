@@ -217,6 +217,7 @@ BAD_VALUES = [
     ("association.iou_weight=2", r"association.iou_weight must be a number in \[0.0, 1.0\], got 2"),
     ("association.iou_gate=0", r"association.iou_gate must be a number in \(0.0, 1.0\], got 0"),
     ("association.reid_iou_gate=0", r"association.reid_iou_gate must be a number in \(0.0, 1.0\], got 0"),
+    ("association.blind_iou_gate=1.5", r"association.blind_iou_gate must be a number in \(0.0, 1.0\], got 1.5"),
     ("association.overlap=centre", r"association.overlap must be one of \('mask', 'box'\), got 'centre'"),
     ("association.max_age=-1", r"association.max_age must be an integer >= 0, got -1"),
     ("association.min_hits=0", r"association.min_hits must be an integer >= 1, got 0"),
