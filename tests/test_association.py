@@ -327,6 +327,10 @@ def test_the_blind_gate_is_the_overlap_gate_of_pairs_no_cosine_checks():
         assert lost.assign([box_mask(0)], [obs(E[0])]) == [1]
         lost.assign([], [])
         assert lost.assign([box_mask(4)], [None]) == [expected]  # IoU 12 / 60
+    # IoU-only association has iou_gate for its pairs (none is checked by a cosine) and reads no blind gate.
+    iou = tracker("iou", iou_gate=0.5, blind_iou_gate=0.1)
+    assert iou.assign([box_mask(0)], [None]) == [1]
+    assert iou.assign([box_mask(3)], [None]) == [2]
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="blind_iou_gate must be"):
             Association(blind_iou_gate=bad)
